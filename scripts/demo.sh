@@ -1,0 +1,12 @@
+#!/usr/bin/env bash
+# Set everything up, then: a short MOMA-TD3 training run, its coverage-set evaluation, and a bundle export.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+. .venv/bin/activate
+RUN=runs/demo-halfcheetah-2x3
+rm -rf "$RUN" "$RUN-bundle"
+moma-train --task HalfCheetah-2x3 --algo moma-td3 --steps 15000 --learning-starts 3000 \
+  --max-episode-steps 250 --eval-every-episodes 20 --eval-weights 11 --eval-episodes 2 --seed 0 --out "$RUN"
+moma-eval "$RUN" --weights 21 --episodes 2
+moma-export "$RUN" --out "$RUN-bundle"

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Set up everything in a project-local virtualenv (.venv): pinned Python deps (torch, MuJoCo,
+# MaMuJoCo, MO-Gymnasium, ROS 2 Jazzy wheels, colcon), the moma_ac library, and the colcon workspace.
+# Idempotent: a second run only re-checks.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3.11}
+command -v "$PY" >/dev/null || PY=python3
+if [ ! -x .venv/bin/python ]; then
+  echo "[setup] creating .venv with $($PY --version)"
+  "$PY" -m venv .venv
+fi
+. .venv/bin/activate
+stamp=.venv/.moma-requirements.sha
+want=$(sha256sum requirements.txt training/pyproject.toml | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "[setup] installing pinned requirements (first run: a few minutes)"
+  python -m pip install -q --upgrade "pip>=24" 2>&1 | grep -v "^WARNING: Location" || true
+  python -m pip install -q --progress-bar off -r requirements.txt 2>&1 | grep -v "^WARNING: Location" || true
+  python -m pip install -q --no-deps -e training 2>&1 | grep -v "^WARNING: Location" || true
+  python -c "import torch, mujoco, gymnasium_robotics, mo_gymnasium, rclpy, moma_ac" 2>/dev/null \
+    || { echo "[setup] error: the Python environment is incomplete after install" >&2; exit 1; }
+  echo "$want" > "$stamp"
+fi
+if [ -d ros_ws/src ] && ls ros_ws/src/*/package.xml >/dev/null 2>&1; then
+  echo "[setup] colcon build of ros_ws"
+  (cd ros_ws && colcon --log-base log build --symlink-install --event-handlers console_cohesion- >/tmp/moma-colcon.log 2>&1) \
+    || { tail -30 /tmp/moma-colcon.log >&2; echo "[setup] error: colcon build failed" >&2; exit 1; }
+fi
+echo "[setup] ok"

@@ -1,0 +1,43 @@
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+def run_cli(*args, timeout=300, **kw):
+    """Run a console script of the project's venv; returns CompletedProcess with text output."""
+    return subprocess.run([str(BIN / args[0]), *map(str, args[1:])], capture_output=True, text=True,
+                          timeout=timeout, **kw)
+
+
+@pytest.fixture(scope="session")
+def cheetah_spec():
+    from moma_ac import testbed
+    return testbed.task_spec("HalfCheetah-2x3")
+
+
+@pytest.fixture
+def actor_and_bundle(tmp_path, cheetah_spec):
+    """A randomly initialised actor for HalfCheetah-2x3 and its exported bundle."""
+    from moma_ac import bundle
+    from moma_ac.networks import MultiHeadActor
+    torch.manual_seed(3)
+    s = cheetah_spec
+    actor = MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64))
+    path = bundle.export(actor, s, tmp_path / "bundle", algorithm="moma-td3", steps=0, seed=3)
+    return actor, path
+
+
+def random_batch(n, o, a, d, B=32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))
+    return {"obs": torch.randn(B, n, o, generator=g), "next_obs": torch.randn(B, n, o, generator=g),
+            "actions": torch.rand(B, n, a, generator=g) * 2 - 1, "reward": torch.randn(B, d, generator=g),
+            "terminated": (torch.rand(B, generator=g) < 0.2).float(), "w": w}

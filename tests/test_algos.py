@@ -1,0 +1,145 @@
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import random_batch
+from moma_ac.algos import make_algo, make_config
+from moma_ac.algos.moma_td3 import joint_actions_per_agent, pick_target
+from moma_ac.buffer import ReplayBuffer
+from moma_ac.errors import MomaError
+from types import SimpleNamespace
+
+SPEC = SimpleNamespace(obs_dim=5, act_dims=(2, 2, 2), n_objectives=2)
+
+
+def small(name="moma-td3", **kw):
+    torch.manual_seed(0)
+    return make_algo(name, SPEC, make_config(name, hidden=(32, 32), **kw), generator=torch.Generator().manual_seed(0))
+
+
+def test_pick_target_takes_lower_scalarised_twin_as_a_vector():
+    q = torch.tensor([[[10.0, 0.0], [1.0, 1.0]],     # critic 1
+                      [[0.0, 9.0], [5.0, 5.0]]])     # critic 2
+    w = torch.tensor([[0.5, 0.5], [0.5, 0.5]])
+    # row 0: w.q1 = 5, w.q2 = 4.5 -> critic 2 whole vector (0, 9), although its 2nd entry is larger
+    # row 1: w.q1 = 1, w.q2 = 5 -> critic 1
+    assert torch.equal(pick_target(q, w), torch.tensor([[0.0, 9.0], [1.0, 1.0]]))
+    w2 = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+    assert torch.equal(pick_target(q, w2), torch.tensor([[0.0, 9.0], [1.0, 1.0]]))
+    w3 = torch.tensor([[0.0, 1.0], [0.0, 1.0]])
+    assert torch.equal(pick_target(q, w3), torch.tensor([[10.0, 0.0], [1.0, 1.0]]))
+
+
+def test_td_target_with_constant_critics():
+    algo = small()
+    with torch.no_grad():
+        for layer in (*algo.critics_target.layers, algo.critics_target.out):
+            layer.weight.zero_()
+        algo.critics_target.out.bias[0, 0] = torch.tensor([1.0, 5.0])
+        algo.critics_target.out.bias[1, 0] = torch.tensor([3.0, 2.0])
+    b = random_batch(3, 5, 2, 2, B=4)
+    b["w"] = torch.tensor([[0.5, 0.5], [1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    b["terminated"] = torch.tensor([0.0, 0.0, 1.0, 0.0])
+    y = algo.td_target(b)
+    g = algo.cfg.gamma
+    expect = b["reward"] + g * torch.tensor([[3.0, 2.0], [1.0, 5.0], [0.0, 0.0], [3.0, 2.0]])
+    torch.testing.assert_close(y, expect)
+
+
+def test_joint_actions_replace_only_own_slot():
+    pi = torch.full((4, 3, 2), 7.0)
+    buf = torch.zeros(4, 3, 2)
+    j = joint_actions_per_agent(pi, buf)
+    for i in range(3):
+        assert (j[i, :, i] == 7).all()
+        assert (j[i, :, [k for k in range(3) if k != i]] == 0).all()
+
+
+def test_actor_loss_gradient_reaches_only_own_head_and_trunk():
+    algo = small()
+    b = random_batch(3, 5, 2, 2)
+    losses = algo.per_agent_actor_losses(b)
+    for i in range(3):
+        grads = torch.autograd.grad(losses[i], list(algo.actor.parameters()), retain_graph=True, allow_unused=True)
+        named = dict(zip([n for n, _ in algo.actor.named_parameters()], grads))
+        for name, g in named.items():
+            if name.startswith("trunk"):
+                assert g is not None and g.abs().sum() > 0
+            elif name.startswith(f"heads.{i}."):
+                assert g is not None and g.abs().sum() > 0
+            else:
+                assert g is None or g.abs().sum() == 0, name
+    torch.testing.assert_close(algo.actor_loss(b), losses.sum())
+
+
+def test_actor_loss_uses_buffer_actions_of_other_agents():
+    algo = small()
+    b = random_batch(3, 5, 2, 2)
+    base = algo.per_agent_actor_losses(b).detach()
+    b2 = dict(b, actions=b["actions"].clone())
+    b2["actions"][:, 0] = -b2["actions"][:, 0]  # change agent 0's buffer action
+    moved = algo.per_agent_actor_losses(b2).detach()
+    assert torch.equal(moved[0], base[0])  # agent 0's own term uses pi_0, not its buffer action
+    assert not torch.equal(moved[1], base[1]) and not torch.equal(moved[2], base[2])
+
+
+def test_update_delays_actor_and_soft_updates_targets():
+    algo = small()
+    b = random_batch(3, 5, 2, 2)
+    actor0 = copy.deepcopy(algo.actor.state_dict())
+    tgt0 = copy.deepcopy(algo.actor_target.state_dict())
+    out = algo.update(b)
+    assert "actor_loss" not in out  # policy_frequency 2: first update trains critics only
+    assert all(torch.equal(actor0[k], v) for k, v in algo.actor.state_dict().items())
+    out = algo.update(b)
+    assert "actor_loss" in out
+    tau = algo.cfg.tau
+    for k, v in algo.actor_target.state_dict().items():
+        torch.testing.assert_close(v, (1 - tau) * tgt0[k] + tau * algo.actor.state_dict()[k])
+
+
+def test_ddpg_is_single_critic_every_step_no_target_noise():
+    algo = small("moma-ddpg")
+    assert algo.critics.n_critics == 1 and algo.cfg.policy_frequency == 1 and algo.cfg.policy_noise == 0
+    b = random_batch(3, 5, 2, 2)
+    assert "actor_loss" in algo.update(b)
+    torch.testing.assert_close(algo.td_target(b), algo.td_target(b))  # deterministic: no noise
+
+
+def test_fused_twins_match_separate_evaluation():
+    algo = small()
+    x = torch.randn(7, algo.critics.layers[0].weight.shape[1])
+    both = algo.critics(x)
+    first = algo.critics(x, members=1)
+    torch.testing.assert_close(both[0], first[0])
+    assert not torch.allclose(both[0], both[1])  # independently initialised
+
+
+def test_padded_action_slots_stay_zero():
+    spec = SimpleNamespace(obs_dim=4, act_dims=(1, 3), n_objectives=2)
+    algo = make_algo("moma-td3", spec, make_config("moma-td3", hidden=(16,)))
+    a = algo.act(torch.randn(5, 2, 4), torch.full((5, 2), 0.5), noise_std=0.5)
+    assert (a[:, 0, 1:] == 0).all() and (a.abs() <= 1).all()
+
+
+def test_config_validation():
+    with pytest.raises(MomaError, match="tau"):
+        make_config("moma-td3", tau=0.0)
+    with pytest.raises(MomaError, match="unknown moma-td3 hyperparameters"):
+        make_config("moma-td3", nope=1)
+
+
+def test_replay_buffer_wraps_and_round_trips():
+    buf = ReplayBuffer(5, 2, 3, 1, 2)
+    for t in range(7):
+        buf.add(np.full((2, 3), t), np.full((2, 1), t), [t, -t], np.full((2, 3), t + 1), t == 6, [0.5, 0.5])
+    assert buf.size == 5 and buf.pos == 2
+    assert sorted(buf.reward[:, 0]) == [2, 3, 4, 5, 6]
+    s = buf.sample(64, np.random.default_rng(0))
+    assert s["obs"].shape == (64, 2, 3) and s["w"].shape == (64, 2)
+    assert torch.equal(s["next_obs"], s["obs"] + 1)
+    other = ReplayBuffer(5, 2, 3, 1, 2)
+    other.load_state_dict(buf.state_dict())
+    assert np.array_equal(other.obs, buf.obs) and other.pos == buf.pos

@@ -1,0 +1,39 @@
+import numpy as np
+
+from moma_ac.evaluation import evaluate
+
+
+class CountingPolicy:
+    """Deterministic numpy policy that records every omega it is asked about."""
+
+    def __init__(self):
+        self.calls, self.first_batch = 0, None
+
+    def __call__(self, obs, w):
+        self.calls += 1
+        if self.first_batch is None:
+            self.first_batch = w.copy()
+        return np.tanh(obs[:, :, :3] * (w[:, :1, None] - 0.5))
+
+
+def test_protocol_counts_and_one_call_per_step():
+    pol = CountingPolicy()
+    cs = evaluate(pol, "HalfCheetah-2x3", n_weights=7, episodes_per_weight=3, max_episode_steps=25)
+    assert cs.weights.shape == (7, 2) and cs.episode_returns.shape == (7, 3, 2) and cs.returns.shape == (7, 2)
+    assert len(pol.first_batch) == 21  # all 21 episodes in one batch
+    assert len(np.unique(pol.first_batch, axis=0)) == 7
+    assert pol.calls == 25  # one batched call per step, not per episode
+    np.testing.assert_allclose(cs.returns, cs.episode_returns.mean(1))
+    assert len(cs.front) >= 1 and set(map(tuple, cs.front)) <= set(map(tuple, cs.returns))
+
+
+def test_batched_equals_one_at_a_time():
+    a = evaluate(CountingPolicy(), "Hopper-3x1", n_weights=4, episodes_per_weight=2, max_episode_steps=40)
+    b = evaluate(CountingPolicy(), "Hopper-3x1", n_weights=4, episodes_per_weight=2, max_episode_steps=40,
+                 batch_size=1)
+    np.testing.assert_array_equal(a.episode_returns, b.episode_returns)
+
+
+def test_episodes_use_distinct_start_states():
+    cs = evaluate(CountingPolicy(), "HalfCheetah-2x3", n_weights=1, episodes_per_weight=3, max_episode_steps=10)
+    assert len(np.unique(cs.episode_returns[0], axis=0)) == 3

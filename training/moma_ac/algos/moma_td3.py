@@ -1,0 +1,176 @@
+"""MOMA-TD3: centralised twin vector critics, shared multi-headed omega-conditioned actor.
+
+Paper rules, each a small function below:
+- target: of the two target critics take the one whose omega-scalarised value is lower, as a whole vector;
+- clipped target-policy noise; delayed actor and target updates (policy_frequency);
+- per-agent actor loss -w^T Q1(o, (a_-i from the buffer, pi_i(o_i, w)), w), summed over agents through
+  the shared trunk; all n agents' critic calls run as one batch of n*B rows.
+MOMA-DDPG is the same update with one critic, policy_frequency 1 and no target noise (see moma_ddpg.py).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+
+import torch
+
+from ..errors import MomaError
+from ..networks import MultiHeadActor, VectorCritics
+
+
+@dataclass(frozen=True, kw_only=True)
+class TD3Config:
+    learning_rate: float = 3e-4
+    """Adam step size for actor and critics"""
+    gamma: float = 0.99
+    """discount factor"""
+    tau: float = 0.005
+    """target smoothing coefficient"""
+    batch_size: int = 256
+    """minibatch size per update"""
+    buffer_size: int = 1_000_000
+    """replay capacity (transitions)"""
+    hidden: tuple[int, ...] = (256, 256)
+    """hidden widths of actor trunk and critics"""
+    exploration_noise: float = 0.1
+    """std of Gaussian action noise while collecting"""
+    policy_noise: float = 0.2
+    """std of target-policy smoothing noise"""
+    noise_clip: float = 0.5
+    """clip of the target-policy noise"""
+    policy_frequency: int = 2
+    """critic updates per actor (and target) update"""
+    learning_starts: int = 25_000
+    """uniform random actions before learning"""
+    n_critics: int = 2
+    """number of centralised critics (2 = clipped double-Q)"""
+
+    def __post_init__(self):
+        checks = {
+            "learning_rate": self.learning_rate > 0, "gamma": 0 <= self.gamma <= 1, "tau": 0 < self.tau <= 1,
+            "batch_size": self.batch_size >= 1, "buffer_size": self.buffer_size >= 1,
+            "hidden": len(self.hidden) >= 1 and all(h >= 1 for h in self.hidden),
+            "exploration_noise": self.exploration_noise >= 0, "policy_noise": self.policy_noise >= 0,
+            "noise_clip": self.noise_clip >= 0, "policy_frequency": self.policy_frequency >= 1,
+            "learning_starts": self.learning_starts >= 0, "n_critics": self.n_critics in (1, 2),
+        }
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise MomaError(f"invalid config values: {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def pick_target(q_next: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """q_next [C, B, d] -> [B, d]: per sample, the member whose scalarisation w.q is lowest (whole vector)."""
+    if q_next.shape[0] == 1:
+        return q_next[0]
+    scal = (q_next * w.unsqueeze(0)).sum(-1)  # [C, B]
+    idx = scal.argmin(0)  # ties -> the first critic
+    return q_next.gather(0, idx.view(1, -1, 1).expand(1, *q_next.shape[1:]))[0]
+
+
+def joint_actions_per_agent(pi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """[n, B, n, a]: row i is the buffer's joint action with agent i's part replaced by pi_i."""
+    n = pi.shape[1]
+    own = torch.eye(n, dtype=pi.dtype).view(n, 1, n, 1)
+    return own * pi.unsqueeze(0) + (1 - own) * actions.unsqueeze(0)
+
+
+class MOMATD3:
+    name = "moma-td3"
+
+    def __init__(self, obs_dim: int, act_dims: tuple[int, ...], n_objectives: int, config: TD3Config,
+                 generator: torch.Generator | None = None):
+        self.cfg = config
+        self.n_agents, self.n_objectives = len(act_dims), n_objectives
+        self.actor = MultiHeadActor(obs_dim, act_dims, n_objectives, config.hidden)
+        critic_in = self.n_agents * (obs_dim + self.actor.act_dim) + n_objectives
+        self.critics = VectorCritics(critic_in, n_objectives, config.n_critics, config.hidden)
+        self.actor_target, self.critics_target = copy.deepcopy(self.actor), copy.deepcopy(self.critics)
+        for p in (*self.actor_target.parameters(), *self.critics_target.parameters()):
+            p.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.learning_rate)
+        # padded action slots stay zero everywhere (noise included)
+        mask = torch.zeros(self.n_agents, self.actor.act_dim)
+        for i, a in enumerate(act_dims):
+            mask[i, :a] = 1
+        self.action_mask = mask
+        self.generator = generator
+        self.n_updates = 0
+
+    # --- the pieces of one update ---
+    @torch.no_grad()
+    def td_target(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """y = r + gamma (1 - term) Q_target*(o', pi'(o') + clipped noise) -> [B, d]."""
+        cfg = self.cfg
+        next_actions = self.actor_target(b["next_obs"], b["w"])
+        if cfg.policy_noise > 0:
+            noise = torch.randn(next_actions.shape, generator=self.generator) * cfg.policy_noise
+            next_actions = (next_actions + noise.clamp(-cfg.noise_clip, cfg.noise_clip) * self.action_mask).clamp(-1, 1)
+        q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], next_actions, b["w"]))
+        return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * pick_target(q_next, b["w"])
+
+    def critic_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Sum over critics and objectives of squared TD error, mean over the batch."""
+        y = self.td_target(b)
+        q = self.critics(VectorCritics.inputs(b["obs"], b["actions"], b["w"]))  # [C, B, d]
+        return ((q - y.unsqueeze(0)) ** 2).sum(-1).mean(1).sum()
+
+    def per_agent_actor_losses(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[n]: -mean_B w.Q1(o, (a_-i from buffer, pi_i(o_i, w)), w); the n critic calls in one batch."""
+        obs, w, n = b["obs"], b["w"], self.n_agents
+        pi = self.actor(obs, w)
+        joint = joint_actions_per_agent(pi, b["actions"])  # [n, B, n, a]
+        B = obs.shape[0]
+        x = VectorCritics.inputs(obs.repeat(n, 1, 1), joint.reshape(n * B, n, -1), w.repeat(n, 1))
+        q1 = self.critics(x, members=1)[0]  # [n*B, d]
+        return -(q1 * w.repeat(n, 1)).sum(-1).view(n, B).mean(1)
+
+    def actor_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Summed over agents: every head's term and the shared trunk get one gradient step."""
+        return self.per_agent_actor_losses(b).sum()
+
+    @torch.no_grad()
+    def soft_update(self) -> None:
+        tau = self.cfg.tau
+        for net, tgt in ((self.actor, self.actor_target), (self.critics, self.critics_target)):
+            torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), tau)
+
+    def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss_c = self.critic_loss(b)
+        loss_c.backward()
+        self.critic_opt.step()
+        self.n_updates += 1
+        out = {"critic_loss": loss_c.item()}
+        if self.n_updates % self.cfg.policy_frequency == 0:
+            params = list(self.actor.parameters())
+            loss_a = self.actor_loss(b)
+            # grads for the actor only: the critic's weight grads are never computed
+            for p, g in zip(params, torch.autograd.grad(loss_a, params)):
+                p.grad = g
+            self.actor_opt.step()
+            self.soft_update()
+            out["actor_loss"] = loss_a.item()
+        return out
+
+    # --- acting ---
+    @torch.no_grad()
+    def act(self, obs, w, noise_std: float = 0.0) -> torch.Tensor:
+        """obs [B, n, o], w [B, d] (tensors) -> actions [B, n, a] in [-1, 1]."""
+        a = self.actor(obs, w)
+        if noise_std > 0:
+            a = (a + torch.randn(a.shape, generator=self.generator) * noise_std * self.action_mask).clamp(-1, 1)
+        return a
+
+    # --- checkpointing (tensors only; safetensors on disk) ---
+    def modules(self) -> dict[str, torch.nn.Module]:
+        return {"actor": self.actor, "critics": self.critics,
+                "actor_target": self.actor_target, "critics_target": self.critics_target}
+
+    def optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        return {"actor_opt": self.actor_opt, "critic_opt": self.critic_opt}

@@ -1,0 +1,193 @@
+"""Policy bundles: the only thing training hands to deployment.
+
+A directory: manifest.json + agent_<i>.safetensors (trunk + head i only). `load_agent(bundle, i)`
+reads the manifest and agent i's file and nothing else, verifies all of it, and returns a policy
+callable (obs_i, omega) -> action_i. Every failure is a BundleError naming the problem.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load as st_load, save as st_save
+
+from .errors import MomaError
+from .io import atomic_write_json, new_temp_dir, replace_dir
+from .networks import MultiHeadActor, agent_action, mlp_trunk
+from .testbed import AgentSpec, TaskSpec
+
+FORMAT = "moma-policy-bundle"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+
+
+class BundleError(MomaError):
+    pass
+
+
+def _clip_to_json(clip):
+    return [[None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi] for lo, hi in clip]
+
+
+def _clip_from_json(clip):
+    return tuple((-np.inf if lo is None else float(lo), np.inf if hi is None else float(hi)) for lo, hi in clip)
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def export(actor: MultiHeadActor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
+           config: dict | None = None, metrics: dict | None = None, front: list | None = None) -> Path:
+    """Write a bundle atomically (temp dir + rename). Returns its path."""
+    out = Path(out)
+    tmp = new_temp_dir(out)
+    trunk = {f"trunk.{k}": v.detach().clone().contiguous() for k, v in actor.trunk.state_dict().items()}
+    agents = []
+    for i, a in enumerate(spec.agents):
+        head = {f"head.{k}": v.detach().clone().contiguous() for k, v in actor.heads[i].state_dict().items()}
+        data = st_save({**trunk, **head}, metadata={"agent": str(i), "task_id": spec.task_id})
+        fname = f"agent_{i}.safetensors"
+        (tmp / fname).write_bytes(data)
+        agents.append({
+            "index": i, "name": a.name, "actuated_joints": list(a.actuated_joints),
+            "observation": [list(p) for p in a.observation], "observation_clip": _clip_to_json(a.clip),
+            "obs_dim": a.obs_dim, "act_dim": a.act_dim, "weights": fname, "sha256": sha256(data),
+        })
+    manifest = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "task_id": spec.task_id, "algorithm": algorithm,
+        "objectives": list(spec.objectives), "omega_dim": spec.n_objectives, "control_dt": spec.control_dt,
+        "network": {"input_obs_dim": spec.obs_dim, "hidden": list(actor.hidden), "activation": "relu",
+                    "output": "tanh"},
+        "agents": agents,
+        "training": {"steps": int(steps), "seed": int(seed), "config": config or {}},
+        "metrics": metrics or {}, "front": front or [],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    atomic_write_json(tmp / MANIFEST, manifest)
+    replace_dir(tmp, out)
+    return out
+
+
+def read_manifest(bundle: str | Path) -> dict:
+    path = Path(bundle) / MANIFEST
+    if not Path(bundle).is_dir():
+        raise BundleError(f"bundle {str(bundle)!r} is not a directory")
+    if not path.is_file():
+        raise BundleError(f"bundle {str(bundle)!r} has no {MANIFEST}")
+    try:
+        m = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise BundleError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(m, dict) or m.get("format") != FORMAT:
+        raise BundleError(f"{path}: not a {FORMAT} manifest")
+    if m.get("format_version") != FORMAT_VERSION:
+        raise BundleError(f"{path}: format_version {m.get('format_version')!r} is not supported (expected {FORMAT_VERSION})")
+    need = ("task_id", "algorithm", "objectives", "omega_dim", "network", "agents")
+    missing = [k for k in need if k not in m]
+    if missing:
+        raise BundleError(f"{path}: missing fields {', '.join(missing)}")
+    if not isinstance(m["agents"], list) or len(m["objectives"]) != m["omega_dim"]:
+        raise BundleError(f"{path}: inconsistent agents/objectives/omega_dim")
+    return m
+
+
+@dataclass
+class AgentPolicy:
+    """Agent i's decentralised policy: its observation and omega in, its torques out."""
+
+    manifest: dict
+    index: int
+    spec: AgentSpec
+    trunk: torch.nn.Module
+    head: torch.nn.Linear
+
+    @property
+    def input_obs_dim(self) -> int:
+        return int(self.manifest["network"]["input_obs_dim"])
+
+    @property
+    def omega_dim(self) -> int:
+        return int(self.manifest["omega_dim"])
+
+    def torch_forward(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        return agent_action(self.trunk, self.head, obs, w)
+
+    @torch.no_grad()
+    def __call__(self, obs_i, omega) -> np.ndarray:
+        """obs_i [obs_dim] or [B, obs_dim] (own size or padded), omega [d] or [B, d] -> action [.., act_dim]."""
+        obs = np.asarray(obs_i, dtype=np.float32)
+        w = np.asarray(omega, dtype=np.float32)
+        single = obs.ndim == 1
+        obs, w = np.atleast_2d(obs), np.atleast_2d(w)
+        if obs.shape[1] not in (self.spec.obs_dim, self.input_obs_dim):
+            raise MomaError(f"agent {self.index} observation has {obs.shape[1]} values, expected {self.spec.obs_dim}")
+        if w.shape[1] != self.omega_dim:
+            raise MomaError(f"omega has {w.shape[1]} values, expected {self.omega_dim}")
+        if obs.shape[1] < self.input_obs_dim:
+            obs = np.pad(obs, ((0, 0), (0, self.input_obs_dim - obs.shape[1])))
+        if w.shape[0] != obs.shape[0]:
+            w = np.broadcast_to(w, (obs.shape[0], w.shape[1]))
+        a = self.torch_forward(torch.from_numpy(np.ascontiguousarray(obs)), torch.from_numpy(np.ascontiguousarray(w))).numpy()
+        return a[0] if single else a
+
+
+def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> AgentPolicy:
+    """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only)."""
+    m = read_manifest(bundle)
+    if task_id is not None and m["task_id"] != task_id:
+        raise BundleError(f"bundle was trained for task {m['task_id']!r}, not {task_id!r}")
+    if not isinstance(index, int) or not 0 <= index < len(m["agents"]):
+        raise BundleError(f"bundle has agents 0..{len(m['agents']) - 1}; agent index {index!r} does not exist")
+    entry = m["agents"][index]
+    if entry.get("index") != index:
+        raise BundleError(f"manifest entry {index} is labelled agent {entry.get('index')!r}: mismatched agent index")
+    path = Path(bundle) / str(entry.get("weights", ""))
+    if not path.is_file():
+        raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
+    data = path.read_bytes()
+    if sha256(data) != entry.get("sha256"):
+        raise BundleError(f"{path.name}: sha256 does not match the manifest (file changed or corrupt)")
+    try:
+        tensors = st_load(data)
+    except Exception as e:  # safetensors raises several error types for bad headers/data
+        raise BundleError(f"{path.name}: not a valid safetensors file ({e})") from None
+    net = m["network"]
+    hidden = tuple(int(h) for h in net["hidden"])
+    obs_in, d = int(net["input_obs_dim"]), int(m["omega_dim"])
+    spec = AgentSpec(entry["name"], tuple(entry["actuated_joints"]), tuple(tuple(p) for p in entry["observation"]),
+                     _clip_from_json(entry["observation_clip"]))
+    trunk = mlp_trunk(obs_in + d, hidden)
+    head = torch.nn.Linear(hidden[-1], int(entry["act_dim"]))
+    try:
+        trunk.load_state_dict({k[len("trunk."):]: v for k, v in tensors.items() if k.startswith("trunk.")}, strict=True)
+        head.load_state_dict({k[len("head."):]: v for k, v in tensors.items() if k.startswith("head.")}, strict=True)
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0]
+        raise BundleError(f"{path.name}: weights do not match the manifest's network ({first})") from None
+    if spec.obs_dim > obs_in or spec.act_dim != len(spec.actuated_joints):
+        raise BundleError(f"manifest agent {index}: observation/action sizes are inconsistent")
+    trunk.eval(), head.eval()
+    return AgentPolicy(m, index, spec, trunk, head)
+
+
+def load_team(bundle: str | Path) -> list[AgentPolicy]:
+    m = read_manifest(bundle)
+    return [load_agent(bundle, i) for i in range(len(m["agents"]))]
+
+
+def team_policy(agents: list[AgentPolicy]):
+    """Evaluation policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d]."""
+    act_dim = max(a.spec.act_dim for a in agents)
+
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        out = np.zeros((obs.shape[0], len(agents), act_dim), dtype=np.float32)
+        for i, agent in enumerate(agents):
+            out[:, i, : agent.spec.act_dim] = agent(obs[:, i], w)
+        return out
+    return policy

@@ -1,0 +1,56 @@
+"""Shared CLI plumbing: dataclass fields as flags (their docstrings as --help), one-line errors."""
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import sys
+import textwrap
+from typing import Callable
+
+from ..errors import MomaError
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The string literal after each dataclass field (CleanRL/tyro style), for every class in the MRO."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__[:-1]):
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body
+        for node, nxt in zip(body, body[1:]):
+            if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+                docs[node.target.id] = str(nxt.value.value)
+    return docs
+
+
+def add_dataclass_flags(parser: argparse.ArgumentParser, cls, skip=(), defaults_none: bool = False) -> None:
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        if f.name in skip:
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        default = f.default
+        kind = type(default)
+        help_ = f"{docs.get(f.name, '')} (default: {default})"
+        dflt = None if defaults_none else default
+        if kind is tuple:
+            parser.add_argument(flag, type=int, nargs="+", default=dflt, help=help_)
+        else:
+            parser.add_argument(flag, type=kind, default=dflt, help=help_)
+
+
+def run_cli(prog: str, main: Callable[[list[str] | None], int], argv=None) -> None:
+    """Run `main`; a MomaError becomes one line on stderr and exit code 2, Ctrl-C exit code 130."""
+    try:
+        code = main(argv)
+    except MomaError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code)

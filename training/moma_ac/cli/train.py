@@ -1,0 +1,43 @@
+"""moma-train: train MOMA-TD3 / MOMA-DDPG on a MOMA-MuJoCo task."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+from ..algos import ALGOS, check_algo, make_config
+from ..training import RunConfig, Trainer
+from .common import add_dataclass_flags, run_cli
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="moma-train", description=__doc__)
+    add_dataclass_flags(p, RunConfig)
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    hp = p.add_argument_group("algorithm hyperparameters (defaults: TD3 canon; DDPG: 1 critic, policy_frequency 1)")
+    add_dataclass_flags(hp, ALGOS["moma-td3"][1], defaults_none=True)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    run_fields = {f.name for f in dataclasses.fields(RunConfig)}
+    run = RunConfig(**{k: v for k, v in vars(args).items() if k in run_fields})
+    _, algo_cls = check_algo(run.algo)
+    algo_fields = {f.name for f in dataclasses.fields(algo_cls)}
+    overrides = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items()
+                 if k in algo_fields and v is not None}
+    trainer = Trainer(run, make_config(run.algo, **overrides), resume=args.resume, progress=not args.no_progress)
+    row = trainer.train()
+    if row:
+        print(f"final step={row['step']} EUM={row['eum']:.2f} HV={row['hv']:.4g} "
+              f"cardinality={row['cardinality']} sparsity={row['sparsity']:.4g}  ({run.out})")
+    return 0
+
+
+def cli() -> None:
+    run_cli("moma-train", main)
+
+
+if __name__ == "__main__":
+    cli()

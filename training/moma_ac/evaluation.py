@@ -1,0 +1,91 @@
+"""Coverage-set evaluation (DESIGN.md): 100 equally spaced omegas x 5 deterministic episodes.
+
+All episodes run as one batch: one batched policy call per step across every live episode.
+`policy(obs [B, n, o] float32, w [B, d] float32) -> actions [B, n, a]` (numpy).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from . import metrics, testbed
+from .preferences import equally_spaced
+
+EVAL_SEED = 10_000  # episode e of every omega starts from reset(EVAL_SEED + e), in training and in moma-eval
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+@dataclass
+class CoverageSet:
+    weights: np.ndarray  # [W, d]
+    returns: np.ndarray  # [W, d] mean undiscounted vector return per omega
+    episode_returns: np.ndarray  # [W, E, d]
+    front: np.ndarray  # undominated rows of `returns`
+
+    def metrics(self) -> dict[str, float]:
+        return metrics.all_metrics(self.front)
+
+
+class EnvPool:
+    """Reusable MomaEnv instances (building 500 envs costs seconds; evaluations reuse them)."""
+
+    def __init__(self, task_id: str, max_episode_steps: int = 1000):
+        self.task_id, self.max_episode_steps, self.envs = task_id, max_episode_steps, []
+
+    def take(self, n: int) -> list[testbed.MomaEnv]:
+        while len(self.envs) < n:
+            self.envs.append(testbed.make(self.task_id, max_episode_steps=self.max_episode_steps))
+        return self.envs[:n]
+
+
+def run_episodes(policy: Policy, envs: list[testbed.MomaEnv], weights: np.ndarray, seeds: list[int]) -> np.ndarray:
+    """One deterministic episode per (env, weight row, seed), stepped together. Returns [B, d] returns."""
+    B = len(envs)
+    obs = np.stack([env.reset_arrays(seed=s) for env, s in zip(envs, seeds)]).astype(np.float32)
+    w = np.asarray(weights, dtype=np.float32)
+    returns = np.zeros((B, w.shape[1]))
+    live = np.arange(B)
+    while len(live):
+        actions = policy(obs[live], w[live])
+        still = []
+        for k, b in enumerate(live):
+            o, r, term, trunc = envs[b].step_arrays(actions[k])
+            returns[b] += r
+            obs[b] = o
+            if not (term or trunc):
+                still.append(b)
+        live = np.array(still, dtype=np.int64)
+    return returns
+
+
+def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_weight: int = 5, seed: int = EVAL_SEED,
+             batch_size: int | None = None, pool: EnvPool | None = None, n_objectives: int | None = None,
+             max_episode_steps: int = 1000) -> CoverageSet:
+    """Coverage set of `policy`. Episode e of every omega starts from reset(seed + e) (common random numbers).
+
+    batch_size: episodes stepped together (default all W*E; 1 = one episode at a time).
+    """
+    pool = pool or EnvPool(task_id, max_episode_steps)
+    d = n_objectives or len(testbed.check_task_id(task_id).objectives)
+    weights = equally_spaced(n_weights, d)
+    jobs = [(k, e) for k in range(n_weights) for e in range(episodes_per_weight)]
+    batch_size = batch_size or len(jobs)
+    envs = pool.take(min(batch_size, len(jobs)))
+    ep_returns = np.zeros((n_weights, episodes_per_weight, d))
+    for start in range(0, len(jobs), batch_size):
+        chunk = jobs[start:start + batch_size]
+        rets = run_episodes(policy, envs[: len(chunk)], weights[[k for k, _ in chunk]], [seed + e for _, e in chunk])
+        for (k, e), r in zip(chunk, rets):
+            ep_returns[k, e] = r
+    means = ep_returns.mean(axis=1)
+    return CoverageSet(weights, means, ep_returns, metrics.pareto_front(means))
+
+
+def random_policy(act_dim: int, n_agents: int, seed: int = 0) -> Policy:
+    rng = np.random.default_rng(seed)
+
+    def policy(obs, w):
+        return rng.uniform(-1, 1, (obs.shape[0], n_agents, act_dim)).astype(np.float32)
+    return policy

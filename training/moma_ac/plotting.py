@@ -1,0 +1,37 @@
+"""Pareto-front plots (matplotlib, headless)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | Path, title: str = "",
+               live: np.ndarray | None = None, live_labels: list[str] | None = None) -> Path:
+    """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    returns, front = np.asarray(returns), np.asarray(front)
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
+    ax.scatter(returns[:, 0], returns[:, 1], s=12, c="0.7", label="mean return per omega")
+    order = np.argsort(front[:, 0])
+    ax.plot(front[order, 0], front[order, 1], "o-", c="tab:blue", ms=4, label=f"Pareto front ({len(front)})")
+    if live is not None and len(live):
+        live = np.asarray(live)
+        ax.scatter(live[:, 0], live[:, 1], marker="*", s=120, c="tab:red", zorder=5, label="live episodes")
+        for k, (x, y) in enumerate(live[:, :2]):
+            if live_labels:
+                ax.annotate(live_labels[k], (x, y), textcoords="offset points", xytext=(5, 5), fontsize=7)
+    ax.set_xlabel(objectives[0])
+    ax.set_ylabel(objectives[1])
+    ax.set_title(title + ("" if len(objectives) == 2 else f" (first 2 of {len(objectives)} objectives)"))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,47 @@
+"""Preference vectors omega on the probability simplex."""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import MomaError
+
+
+def sample_simplex(rng: np.random.Generator, n_objectives: int, size: int | None = None) -> np.ndarray:
+    """Uniform on the simplex (Dirichlet(1, ..., 1)); float32, shape [d] or [size, d]."""
+    return rng.dirichlet(np.ones(n_objectives), size=size).astype(np.float32)
+
+
+def equally_spaced(n: int, n_objectives: int) -> np.ndarray:
+    """n equally spaced preferences on the simplex, [n, d] float64.
+
+    d = 2: (t, 1 - t) for t = linspace(1, 0, n), the extremes included. d > 2: pymoo's
+    Riesz-energy directions, which give exactly n well-spread points for any n (Das-Dennis
+    cannot hit arbitrary counts such as 100 in 3-D); seeded, so the same n always gives the same set.
+    """
+    if n < 1 or n_objectives < 1:
+        raise MomaError(f"need n >= 1 and n_objectives >= 1, got n={n}, n_objectives={n_objectives}")
+    if n_objectives == 1:
+        return np.ones((n, 1))
+    if n_objectives == 2:
+        t = np.linspace(1.0, 0.0, n) if n > 1 else np.array([0.5])
+        return np.stack([t, 1.0 - t], axis=1)
+    from pymoo.util.ref_dirs import get_reference_directions
+
+    w = get_reference_directions("energy", n_objectives, n, seed=1)
+    w = np.clip(w, 0.0, None)
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def validate(omega, n_objectives: int) -> np.ndarray:
+    """Check a user preference (right length, finite, >= 0, sum > 0) and normalise it to sum 1."""
+    w = np.asarray(omega, dtype=np.float64).reshape(-1)
+    if w.shape[0] != n_objectives:
+        raise MomaError(f"preference has {w.shape[0]} values, expected {n_objectives}")
+    if not np.all(np.isfinite(w)):
+        raise MomaError("preference has NaN or inf values")
+    if np.any(w < 0):
+        raise MomaError("preference has negative values")
+    total = w.sum()
+    if not total > 0:
+        raise MomaError("preference sums to zero")
+    return w / total

@@ -1,0 +1,203 @@
+"""The training loop: collect with one omega per episode, update, evaluate, checkpoint, resume.
+
+The trainer owns the loop; the algorithm never touches the env (skrl style).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from . import checkpoint, testbed
+from .algos import check_algo, make_algo, make_config
+from .buffer import ReplayBuffer
+from .errors import MomaError
+from .evaluation import EVAL_SEED, EnvPool, evaluate
+from .io import atomic_write_json, atomic_write_text, ensure_writable_dir
+from .preferences import sample_simplex
+
+METRIC_FIELDS = ("step", "episode", "eum", "hv", "cardinality", "sparsity", "wall_s")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunConfig:
+    task: str = "HalfCheetah-2x3"
+    """task id (see moma_ac.testbed.TASKS)"""
+    algo: str = "moma-td3"
+    """algorithm: moma-td3 or moma-ddpg"""
+    steps: int = 500_000
+    """total environment steps"""
+    seed: int = 0
+    """seed of env resets, omega sampling, noise and network init"""
+    out: str = "runs/default"
+    """run directory (config, metrics.csv/json, checkpoint/)"""
+    eval_every_episodes: int = 100
+    """evaluate the coverage set every N training episodes (and at the end)"""
+    eval_weights: int = 100
+    """equally spaced omegas in each evaluation"""
+    eval_episodes: int = 5
+    """deterministic episodes per omega"""
+    checkpoint_every: int = 50_000
+    """steps between checkpoints (taken at episode ends; also after every evaluation)"""
+    threads: int = 0
+    """torch intra-op threads (0 = torch default)"""
+    max_episode_steps: int = 1000
+    """episode cap (the paper's 1000)"""
+
+    def __post_init__(self):
+        testbed.check_task_id(self.task)
+        check_algo(self.algo)
+        for name in ("steps", "eval_every_episodes", "eval_weights", "eval_episodes", "checkpoint_every", "max_episode_steps"):
+            if getattr(self, name) <= 0:
+                raise MomaError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
+        if self.threads < 0:
+            raise MomaError(f"--threads must be >= 0, got {self.threads}")
+
+
+def seed_everything(seed: int) -> tuple[np.random.Generator, torch.Generator]:
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+
+
+def actor_policy(actor):
+    """Evaluation policy over the training actor, agent by agent through `forward_agent`: the same
+    computation a bundle does, so a run's evaluation equals `moma-eval` of its exported bundle."""
+    @torch.no_grad()
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        w_t = torch.from_numpy(np.ascontiguousarray(w))
+        out = np.zeros((obs.shape[0], actor.n_agents, actor.act_dim), dtype=np.float32)
+        for i, a in enumerate(actor.act_dims):
+            out[:, i, :a] = actor.forward_agent(torch.from_numpy(np.ascontiguousarray(obs[:, i])), w_t, i).numpy()
+        return out
+    return policy
+
+
+def write_metrics(run_dir: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=METRIC_FIELDS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_text(run_dir / "metrics.csv", buf.getvalue())
+    atomic_write_json(run_dir / "metrics.json", rows)
+
+
+class Trainer:
+    def __init__(self, run: RunConfig, algo_config=None, resume: bool = False,
+                 progress: bool = True, on_eval: Callable[[dict], None] | None = None):
+        self.run, self.progress, self.on_eval = run, progress, on_eval
+        self.dir = ensure_writable_dir(run.out)
+        self.ckpt_dir = self.dir / "checkpoint"
+        if run.threads:
+            torch.set_num_threads(run.threads)
+        if self.ckpt_dir.exists() and not resume:
+            raise MomaError(f"{run.out!r} already holds a run; pass --resume to continue it or choose another --out")
+        self.env = testbed.make(run.task, max_episode_steps=run.max_episode_steps)
+        self.spec = self.env.spec
+        self.algo_config = algo_config or make_config(run.algo)
+        self.rng, self.tgen = seed_everything(run.seed)
+        self.algo = make_algo(run.algo, self.spec, self.algo_config, generator=self.tgen)
+        s = self.spec
+        self.buffer = ReplayBuffer(min(self.algo_config.buffer_size, run.steps), s.n_agents, s.obs_dim, s.act_dim,
+                                   s.n_objectives)
+        self.pool = EnvPool(run.task, run.max_episode_steps)
+        self.state = {"step": 0, "episode": 0, "rows": [], "last_ckpt_step": 0, "wall_s": 0.0}
+        if resume and self.ckpt_dir.exists():
+            self._resume()
+        else:
+            atomic_write_json(self.dir / "config.json", self.describe())
+
+    def describe(self) -> dict:
+        return {"run": dataclasses.asdict(self.run), "algo_config": self.algo_config.to_dict(),
+                "task_spec": {"n_agents": self.spec.n_agents, "obs_dim": self.spec.obs_dim,
+                              "act_dims": list(self.spec.act_dims), "objectives": list(self.spec.objectives)}}
+
+    def _resume(self) -> None:
+        saved = json.loads((self.dir / "config.json").read_text())
+        mine = self.describe()
+        for key in ("task", "algo", "seed"):
+            if saved["run"][key] != mine["run"][key]:
+                raise MomaError(f"--resume: run was started with {key}={saved['run'][key]!r}, not {mine['run'][key]!r}")
+        self.state = checkpoint.load(self.ckpt_dir, self.algo, self.buffer, self.tgen)
+        self.rng.bit_generator.state = self.state.pop("np_rng")
+        self.state.pop("optimizers", None)
+        self.algo.n_updates = self.state.pop("n_updates")
+        write_metrics(self.dir, self.state["rows"])  # drop any row written after the checkpoint
+
+    def save_checkpoint(self) -> None:
+        st = {**self.state, "np_rng": self.rng.bit_generator.state, "n_updates": self.algo.n_updates,
+              "last_ckpt_step": self.state["step"]}
+        checkpoint.save(self.ckpt_dir, self.algo, self.buffer, st, self.tgen)
+        self.state["last_ckpt_step"] = self.state["step"]
+
+    def evaluate(self) -> dict:
+        cs = evaluate(actor_policy(self.algo.actor), self.run.task, self.run.eval_weights, self.run.eval_episodes,
+                      seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps)
+        row = {"step": self.state["step"], "episode": self.state["episode"], **cs.metrics(),
+               "wall_s": round(self.state["wall_s"], 1), "front": cs.front.tolist(), "returns": cs.returns.tolist()}
+        self.state["rows"].append(row)
+        write_metrics(self.dir, self.state["rows"])
+        if self.on_eval:
+            self.on_eval(row)
+        return row
+
+    def run_episode(self) -> np.ndarray:
+        """One training episode with one omega. Returns its undiscounted vector return."""
+        cfg, st = self.algo_config, self.state
+        w = sample_simplex(self.rng, self.spec.n_objectives)
+        w_t = torch.from_numpy(w).unsqueeze(0)
+        obs = self.env.reset_arrays(seed=int(self.rng.integers(2**31))).astype(np.float32)
+        ret = np.zeros(self.spec.n_objectives)
+        mask = self.algo.action_mask.numpy()
+        while True:
+            if st["step"] < cfg.learning_starts:
+                action = self.rng.uniform(-1, 1, mask.shape).astype(np.float32) * mask
+            else:
+                action = self.algo.act(torch.from_numpy(obs).unsqueeze(0), w_t, cfg.exploration_noise)[0].numpy()
+            next_obs, reward, term, trunc = self.env.step_arrays(action)
+            next_obs = next_obs.astype(np.float32)
+            self.buffer.add(obs, action, reward, next_obs, term, w)
+            ret += reward
+            obs = next_obs
+            st["step"] += 1
+            if st["step"] >= cfg.learning_starts and self.buffer.size >= cfg.batch_size:
+                self.algo.update(self.buffer.sample(cfg.batch_size, self.rng))
+            if term or trunc or st["step"] >= self.run.steps:
+                break
+        st["episode"] += 1
+        return ret
+
+    def train(self) -> dict | None:
+        from tqdm import tqdm
+
+        st, run = self.state, self.run
+        bar = tqdm(total=run.steps, initial=st["step"], disable=not self.progress, unit="step",
+                   dynamic_ncols=True, mininterval=1.0)
+        t0, wall0, last_step = time.perf_counter(), st["wall_s"], st["step"]
+        try:
+            while st["step"] < run.steps:
+                ret = self.run_episode()
+                st["wall_s"] = wall0 + time.perf_counter() - t0
+                bar.update(st["step"] - last_step)
+                last_step = st["step"]
+                post = {"ret": np.array2string(ret, precision=0, separator=","),
+                        "sps": f"{st['step'] / max(st['wall_s'], 1e-9):.0f}"}
+                if st["rows"]:
+                    post.update(eum=f"{st['rows'][-1]['eum']:.0f}", hv=f"{st['rows'][-1]['hv']:.3g}")
+                bar.set_postfix(post, refresh=False)
+                done = st["step"] >= run.steps
+                if st["episode"] % run.eval_every_episodes == 0 or done:
+                    self.evaluate()
+                    self.save_checkpoint()
+                elif st["step"] - st["last_ckpt_step"] >= run.checkpoint_every:
+                    self.save_checkpoint()
+        finally:
+            bar.close()
+        return st["rows"][-1] if st["rows"] else None
