@@ -22,6 +22,15 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     || { echo "[setup] error: the Python environment is incomplete after install" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
+# ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
+site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
+ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' > "$site/moma_ros.pth"
+for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-announce moma_trainer.announce" \
+            "moma-trainer-node moma_trainer.trainer_node"; do
+  set -- $tool
+  printf '#!/bin/sh\nexec "$(dirname "$0")/python" -m %s "$@"\n' "$2" > ".venv/bin/$1"
+  chmod +x ".venv/bin/$1"
+done
 if [ -d ros_ws/src ] && ls ros_ws/src/*/package.xml >/dev/null 2>&1; then
   echo "[setup] colcon build of ros_ws"
   (cd ros_ws && colcon --log-base log build --symlink-install --event-handlers console_cohesion- >/tmp/moma-colcon.log 2>&1) \

@@ -175,6 +175,8 @@ class MomaEnv:
         self._data = gym_env.unwrapped.data
         nq, nv = model.nq, model.nv
         qpos_joint = {int(model.jnt_qposadr[j]): model.joint(j).name for j in range(model.njnt)}
+        self._qpos_adr = {n: a for a, n in qpos_joint.items()}
+        self._dof_adr = {model.joint(j).name: int(model.jnt_dofadr[j]) for j in range(model.njnt)}
         dof_joint = {int(model.jnt_dofadr[j]): model.joint(j).name for j in range(model.njnt)}
 
         agents, gathers, act_index = [], [], []
@@ -251,8 +253,11 @@ class MomaEnv:
             self.agents = []
         return self.observations(), np.array(reward, dtype=np.float64), bool(terminated), bool(truncated)
 
-    def qpos_qvel(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._data.qpos.copy(), self._data.qvel.copy()
+    def joint_values(self) -> tuple[dict[str, float], dict[str, float]]:
+        """Current qpos and qvel of every 1-dof joint by name (what observation messages carry)."""
+        qpos, qvel = self._data.qpos, self._data.qvel
+        return ({n: float(qpos[a]) for n, a in self._qpos_adr.items()},
+                {n: float(qvel[a]) for n, a in self._dof_adr.items()})
 
     # --- PettingZoo parallel API ---
     def reset(self, seed: int | None = None, options: dict | None = None):

@@ -1,0 +1,137 @@
+"""policy_node: one agent's decentralised actor head, conditioned on the preference omega.
+
+Sees only its own observation topic, the preference and its own bundle file (manifest.json +
+agent_<i>.safetensors). Answers each observation with torques stamped with the observation's stamp;
+header.frame_id carries the omega it acted with (moma_ac.joint_state.preference_tag).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, String
+
+from moma_ac import bundle as bundles
+from moma_ac.errors import MomaError
+from moma_ac.joint_state import ObservationDecoder, preference_tag
+from moma_ac.preferences import validate
+from moma_common import graph
+from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.spin import StartupError, run_node
+
+
+def compatible(new: bundles.AgentPolicy, old: bundles.AgentPolicy) -> str:
+    """Why `new` cannot replace `old` on a running node ('' if it can)."""
+    if new.manifest["task_id"] != old.manifest["task_id"]:
+        return f"bundle is for task {new.manifest['task_id']!r}, this node runs {old.manifest['task_id']!r}"
+    if new.spec != old.spec:
+        return "observation spec or actuated joints differ"
+    if new.omega_dim != old.omega_dim:
+        return f"omega dimension {new.omega_dim} != {old.omega_dim}"
+    return ""
+
+
+class PolicyNode(Node):
+    def __init__(self):
+        super().__init__("moma_policy")
+        p = self.declare_parameter
+        path = p("bundle", "").value
+        self.index = p("agent", -1).value
+        initial = list(p("initial_preference", [0.0]).value)
+        ns = p("namespace", graph.DEFAULT_NAMESPACE).value
+        if not path:
+            raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
+        if self.index < 0:
+            raise StartupError("parameter 'agent' (this node's agent index) is required")
+        torch.set_num_threads(1)  # one small MLP per step: threads only add latency
+        try:
+            self.policy = bundles.load_agent(path, self.index)
+            d = self.policy.omega_dim
+            self.omega = validate(initial, d) if initial != [0.0] else np.full(d, 1.0 / d)
+        except MomaError as e:
+            raise StartupError(f"agent {self.index}: {e}") from None
+        self.bundle_path = path
+        self._set_policy(self.policy)
+        self.counters = Counters(f"moma_policy/agent_{self.index}")
+        self.last_stamp = -1
+        self.pub = self.create_publisher(JointState, graph.action_topic(ns, self.index), graph.LOCKSTEP)
+        self.create_subscription(JointState, graph.observation_topic(ns, self.index), self.on_observation, graph.LOCKSTEP)
+        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
+        self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from {path}, "
+                               f"omega {self.omega.round(4).tolist()}")
+
+    def _set_policy(self, policy: bundles.AgentPolicy) -> None:
+        # one assignment swaps everything the observation callback uses: atomic between two steps
+        self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), list(policy.spec.actuated_joints))
+        self.policy = policy
+
+    def on_observation(self, msg: JointState) -> None:
+        stamp = graph.stamp_to_ns(msg.header.stamp)
+        if stamp < self.last_stamp:
+            self.counters.count("rejected_stale_observations")
+            return
+        policy, decoder, joints = self.active
+        try:
+            obs = decoder.decode(msg.name, msg.position, msg.velocity)
+        except MomaError as e:
+            self.counters.count("rejected_observations")
+            self.get_logger().warn(f"observation rejected: {e}", throttle_duration_sec=1.0)
+            return
+        self.last_stamp = stamp
+        out = JointState()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self.tag
+        out.name = joints
+        out.effort = policy(obs, self.omega_f32).astype(np.float64)
+        self.pub.publish(out)
+
+    @property
+    def omega(self) -> np.ndarray:
+        return self._omega
+
+    @omega.setter
+    def omega(self, value: np.ndarray) -> None:
+        self._omega = value
+        self.omega_f32 = value.astype(np.float32)
+        self.tag = preference_tag(self.omega_f32)
+
+    def on_preference(self, msg: Float32MultiArray) -> None:
+        try:
+            self.omega = validate(msg.data, self.policy.omega_dim)
+        except MomaError as e:
+            self.counters.count("rejected_preferences")
+            self.get_logger().warn(f"preference {list(msg.data)} rejected ({e}); keeping {self.omega.round(4).tolist()}")
+            return
+        self.get_logger().info(f"preference now {self.omega.round(4).tolist()}")
+
+    def on_bundle(self, msg: String) -> None:
+        try:
+            new = bundles.load_agent(msg.data, self.index)  # load and verify fully before switching
+            reason = compatible(new, self.policy)
+        except MomaError as e:
+            reason = str(e)
+        if reason:
+            self.counters.count("rejected_bundles")
+            self.get_logger().error(f"bundle {msg.data!r} refused: {reason}; keeping {self.bundle_path!r}")
+            return
+        self._set_policy(new)
+        self.bundle_path = msg.data
+        self.counters.count("bundle_swaps")
+        self.get_logger().info(f"switched to bundle {msg.data!r}")
+
+    def publish_diagnostics(self) -> None:
+        extra = {"bundle": self.bundle_path, "omega": self.omega.round(6).tolist(), "last_stamp_ns": self.last_stamp}
+        self.diag_pub.publish(diagnostic_array(self, [self.counters.status(extra)]))
+
+
+def main(args=None) -> int:
+    return run_node(PolicyNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

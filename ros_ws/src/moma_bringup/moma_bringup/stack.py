@@ -1,0 +1,130 @@
+"""moma-stack up: one sim process and one policy process per agent, logs forwarded with prefixes.
+
+Shuts everything down on Ctrl-C or when any process dies; the exit code says which:
+0 = the sim finished its episodes, 3 = the sim died, 10 + i = agent i died, 130 = interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from moma_ac import bundle as bundles
+from moma_ac.errors import MomaError
+from moma_bringup import defaults
+
+
+def ros_args(params: dict, node_name: str | None = None) -> list[str]:
+    out = ["--ros-args"]
+    if node_name:
+        out += ["-r", f"__node:={node_name}"]
+    for k, v in params.items():
+        if isinstance(v, (list, tuple)):
+            v = "[" + ",".join(str(float(x)) for x in v) + "]"
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
+    py = sys.executable
+    sim = {"task": args.task, "seed": args.seed, "mode": args.mode, "action_timeout": args.action_timeout,
+           "episodes": args.episodes, "realtime_factor": args.realtime_factor,
+           "max_episode_steps": args.max_episode_steps, "namespace": args.namespace}
+    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim)])]
+    for i in range(n_agents):
+        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "namespace": args.namespace}
+        if args.preference:
+            params["initial_preference"] = args.preference
+        cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node", *ros_args(params, f"moma_policy_{i}")]))
+    return cmds
+
+
+def forward(prefix: str, stream) -> None:
+    for line in iter(stream.readline, ""):
+        sys.stdout.write(f"[{prefix}] {line}")
+        sys.stdout.flush()
+
+
+def up(args) -> int:
+    manifest = bundles.read_manifest(args.bundle)
+    if manifest["task_id"] != args.task:
+        raise MomaError(f"bundle {args.bundle!r} was trained for {manifest['task_id']!r}, not {args.task!r}")
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(defaults.DOMAIN_ID))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", defaults.DISCOVERY_RANGE)
+    env["PYTHONUNBUFFERED"] = "1"
+    print(f"[stack] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
+          f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']} namespace={args.namespace}", flush=True)
+    procs = []
+    for name, cmd in commands(args, len(manifest["agents"])):
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                start_new_session=True)
+        threading.Thread(target=forward, args=(name, proc.stdout), daemon=True).start()
+        procs.append((name, proc))
+        print(f"[stack] started {name} (pid {proc.pid})", flush=True)
+    code = 130
+    try:
+        while True:
+            for k, (name, proc) in enumerate(procs):
+                rc = proc.poll()
+                if rc is None:
+                    continue
+                if name == "sim" and rc == 0:
+                    print("[stack] sim finished its episodes; stopping", flush=True)
+                    code = 0
+                else:
+                    print(f"[stack] {name} (pid {proc.pid}) exited with code {rc}; stopping the stack", flush=True)
+                    code = 3 if name == "sim" else 10 + (k - 1)
+                raise StopIteration
+            time.sleep(0.1)
+    except StopIteration:
+        pass
+    except KeyboardInterrupt:
+        print("[stack] interrupted; stopping", flush=True)
+    finally:
+        stop(procs)
+    return code
+
+
+def stop(procs, grace: float = 5.0) -> None:
+    for _, proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for _, proc in procs:
+        try:
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-stack", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    u = sub.add_parser("up", help="start sim + one policy process per agent")
+    d = defaults.SIM
+    u.add_argument("--task", default=d["task"])
+    u.add_argument("--bundle", required=True)
+    u.add_argument("--mode", default=d["mode"], choices=["lockstep", "realtime"])
+    u.add_argument("--seed", type=int, default=d["seed"])
+    u.add_argument("--episodes", type=int, default=d["episodes"], help="0 = forever")
+    u.add_argument("--action-timeout", type=float, default=d["action_timeout"])
+    u.add_argument("--realtime-factor", type=float, default=d["realtime_factor"])
+    u.add_argument("--max-episode-steps", type=int, default=d["max_episode_steps"])
+    u.add_argument("--namespace", default=defaults.NAMESPACE)
+    u.add_argument("--preference", type=float, nargs="+", help="initial omega of every agent")
+    args = p.parse_args(argv)
+    try:
+        return up(args)
+    except MomaError as e:
+        print(f"moma-stack: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

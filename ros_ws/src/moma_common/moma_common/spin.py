@@ -1,0 +1,40 @@
+"""`run_node`: the one main() body of every MOMA node (EventsExecutor, clean shutdown, exit codes)."""
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+
+
+class StartupError(Exception):
+    """Bad configuration found at start-up: logged as one line, exit code 2."""
+
+
+def run_node(node_factory, args=None) -> int:
+    from rclpy.experimental import EventsExecutor  # lean executor: several times the default's message rate
+
+    rclpy.init(args=args)
+    code, node = 0, None
+    try:
+        node = node_factory()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        done = getattr(node, "done", None)  # an rclpy Future a node completes with its exit code
+        # spin_once with a timeout, not spin_until_future_complete(done): in this rclpy the latter
+        # blocks without a timeout and never runs timers (seen with EventsExecutor, rclpy 7.1.6)
+        while rclpy.ok() and not (done is not None and done.done()):
+            executor.spin_once(timeout_sec=0.1)
+        if done is not None and done.done():
+            code = int(done.result() or 0)
+    except StartupError as e:
+        print(f"[ERROR] {e}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.try_shutdown()
+    return code

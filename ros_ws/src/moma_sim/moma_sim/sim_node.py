@@ -1,0 +1,233 @@
+"""sim_node: steps a MOMA-MuJoCo task (moma_ac.testbed) and talks to one policy node per agent.
+
+lockstep: publish every agent's observation (stamp = sim time), wait until each agent answered that
+stamp with the same preference tag, or action_timeout (then zero torque for the missing agent), step.
+realtime: a timer at the control rate steps with the latest action of each agent; an action older
+than action_timeout is replaced by zero torque.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float32MultiArray, String
+from std_srvs.srv import SetBool, Trigger
+
+from moma_ac import testbed
+from moma_ac.errors import MomaError
+from moma_ac.joint_state import observation_fields, validate_action
+from moma_common import graph
+from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.spin import StartupError, run_node
+
+RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at this period
+
+
+class SimNode(Node):
+    def __init__(self):
+        super().__init__("moma_sim")
+        p = self.declare_parameter
+        self.task = p("task", "HalfCheetah-2x3").value
+        self.seed = p("seed", 0).value
+        self.mode = p("mode", "lockstep").value
+        self.action_timeout = p("action_timeout", 0.5).value
+        self.episodes = p("episodes", 0).value
+        self.realtime_factor = p("realtime_factor", 1.0).value
+        self.namespace = p("namespace", graph.DEFAULT_NAMESPACE).value
+        max_steps = p("max_episode_steps", 1000).value
+        if self.mode not in ("lockstep", "realtime"):
+            raise StartupError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
+        if not self.action_timeout > 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
+            raise StartupError("action_timeout and realtime_factor must be > 0, episodes >= 0, max_episode_steps >= 1")
+        try:
+            self.env = testbed.make(self.task, max_episode_steps=max_steps)
+        except MomaError as e:
+            raise StartupError(str(e)) from None
+        self.spec = self.env.spec
+        n, ns = self.spec.n_agents, self.namespace
+        self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
+        for i in range(n):
+            self.create_subscription(JointState, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m), graph.LOCKSTEP)
+        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
+        self.reward_pub = self.create_publisher(Float32MultiArray, graph.topic(ns, "reward"), graph.LOCKSTEP)
+        self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.LOCKSTEP)
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+        self.create_service(SetBool, "~/pause", self.on_pause)
+        self.counters = [Counters(f"moma_sim/agent_{i}") for i in range(n)]
+        self.sim_counters = Counters("moma_sim")
+        self.done = Future()
+        self.paused, self.episode, self.total_steps, self.preference = False, 0, 0, None
+        self.answered_once = [False] * n
+        self.actions = np.zeros((n, self.spec.act_dim))
+        self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
+        self.rate_window = (time.monotonic(), 0)
+        self.step_rate = 0.0
+        self.start_episode()
+        if self.mode == "lockstep":
+            self.create_timer(min(0.01, self.action_timeout / 4), self.lockstep_tick)
+        else:
+            self.create_timer(self.spec.control_dt / self.realtime_factor, self.realtime_tick)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.get_logger().info(f"{self.task}: {n} agents, mode {self.mode}, namespace {ns}, seed {self.seed}")
+
+    # --- episode bookkeeping ---
+    def start_episode(self) -> None:
+        self.env.reset_arrays(seed=self.seed + self.episode)
+        self.ep_return = np.zeros(self.spec.n_objectives)
+        self.ep_steps, self.ep_misses = 0, [0] * self.spec.n_agents
+        self.publish_observations()
+
+    def finish_episode(self, terminated: bool, reason: str = "") -> None:
+        summary = {"episode": self.episode, "seed": self.seed + self.episode, "steps": self.ep_steps,
+                   "return": self.ep_return.tolist(), "terminated": terminated, "preference": self.preference,
+                   "deadline_misses": self.ep_misses, "mode": self.mode, "task": self.task}
+        if reason:
+            summary["reason"] = reason
+        self.episode_pub.publish(String(data=json.dumps(summary)))
+        self.get_logger().info(f"episode {self.episode}: return {np.round(self.ep_return, 2).tolist()} "
+                               f"in {self.ep_steps} steps (preference {self.preference})")
+        self.episode += 1
+        if self.episodes and self.episode >= self.episodes:
+            self.done.set_result(0)
+            return
+        self.start_episode()
+
+    def publish_observations(self, resend: bool = False) -> None:
+        """Observation of the current step to every agent (resend: the same step asked again)."""
+        if not resend:
+            self.disagree_since = None
+        self.stamp_ns = int(round(self.total_steps * self.spec.control_dt * 1e9))
+        self.answers = [None] * self.spec.n_agents  # (tag, torques) per agent for this stamp
+        self.published_at = time.monotonic()
+        qpos, qvel = self.env.joint_values()
+        for i, agent in enumerate(self.spec.agents):
+            msg = JointState()
+            graph.ns_to_stamp(self.stamp_ns, msg.header.stamp)
+            msg.name, msg.position, msg.velocity = observation_fields(agent, qpos, qvel)
+            self.obs_pubs[i].publish(msg)
+        clock = Clock()
+        graph.ns_to_stamp(self.stamp_ns, clock.clock)
+        self.clock_pub.publish(clock)
+
+    def step(self, actions: np.ndarray) -> None:
+        _, reward, term, trunc = self.env.step_arrays(actions)
+        self.total_steps += 1
+        self.ep_steps += 1
+        self.ep_return += reward
+        self.reward_pub.publish(Float32MultiArray(data=reward.astype(np.float32).tolist()))
+        t0, k = self.rate_window
+        if k + 1 >= 100:
+            self.step_rate = (k + 1) / max(time.monotonic() - t0, 1e-9)
+            self.rate_window = (time.monotonic(), 0)
+        else:
+            self.rate_window = (t0, k + 1)
+        if term or trunc:
+            self.finish_episode(term)
+        else:
+            self.publish_observations()
+
+    # --- callbacks ---
+    def on_action(self, i: int, msg: JointState) -> None:
+        try:
+            torques = validate_action(msg.effort, msg.name, self.spec.agents[i])
+        except MomaError as e:
+            self.counters[i].count("rejected_actions")
+            self.get_logger().warn(f"agent_{i}: action rejected: {e}", throttle_duration_sec=1.0)
+            return
+        if self.mode == "realtime":
+            self.actions[i, : len(torques)], self.action_time[i] = torques, time.monotonic()
+            return
+        if graph.stamp_to_ns(msg.header.stamp) != self.stamp_ns:
+            self.counters[i].count("stale_actions")
+            return
+        self.answered_once[i] = True
+        self.answers[i] = (msg.header.frame_id, torques)
+        if all(a is not None for a in self.answers):
+            self.try_step_lockstep(timed_out=False)
+
+    def try_step_lockstep(self, timed_out: bool) -> None:
+        if self.paused:
+            return
+        tags = {a[0] for a in self.answers if a is not None}
+        if len(tags) > 1 and not timed_out:
+            # agents disagree on omega (a new preference reached some of them first): ask the same step
+            # again so that all of them switch on the same step; give up after action_timeout
+            if self.disagree_since is None:
+                self.disagree_since = time.monotonic()
+            if time.monotonic() - self.disagree_since < self.action_timeout:
+                self.sim_counters.count("preference_resyncs")
+                self.publish_observations(resend=True)
+                return
+            self.sim_counters.count("preference_disagreements")
+        actions = np.zeros((self.spec.n_agents, self.spec.act_dim))
+        for i, a in enumerate(self.answers):
+            if a is None:
+                self.counters[i].count("deadline_misses")
+                self.ep_misses[i] += 1
+            else:
+                actions[i, : len(a[1])] = a[1]
+        self.step(actions)
+
+    def lockstep_tick(self) -> None:
+        if self.paused or not self.answers or all(a is not None for a in self.answers):
+            return
+        waited = time.monotonic() - self.published_at
+        if not all(self.answered_once):
+            if waited > RESEND_S:  # start-up: agents still joining; nothing is stepped without them
+                self.publish_observations(resend=True)
+            return
+        if waited > self.action_timeout:
+            self.try_step_lockstep(timed_out=True)
+
+    def realtime_tick(self) -> None:
+        if self.paused:
+            return
+        stale = time.monotonic() - self.action_time > self.action_timeout
+        actions = self.actions.copy()
+        actions[stale] = 0.0
+        for i in np.flatnonzero(stale):
+            self.counters[i].count("deadline_misses")
+            self.ep_misses[i] += 1
+        self.step(actions)
+
+    def on_preference(self, msg: Float32MultiArray) -> None:
+        from moma_ac.preferences import validate
+        try:
+            self.preference = validate(msg.data, self.spec.n_objectives).round(6).tolist()
+        except MomaError:
+            pass  # agents reject and count it; the sim only reports the preference in force
+
+    def on_reset(self, request, response):
+        self.finish_episode(False, reason="reset service")
+        response.success, response.message = True, f"episode {self.episode} started"
+        return response
+
+    def on_pause(self, request, response):
+        self.paused = bool(request.data)
+        if not self.paused:
+            self.published_at = time.monotonic()
+        response.success, response.message = True, "paused" if self.paused else "running"
+        return response
+
+    def publish_diagnostics(self) -> None:
+        extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
+                 "mode": self.mode, "paused": self.paused}
+        statuses = [self.sim_counters.status(extra)] + [c.status() for c in self.counters]
+        self.diag_pub.publish(diagnostic_array(self, statuses))
+
+
+def main(args=None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,87 @@
+"""trainer_node: runs a moma_ac training job, exports a bundle at each evaluation (or at the end) and
+announces it on policy_bundle so running policy nodes hot-swap to it."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from moma_ac import bundle as bundles
+from moma_ac.algos import make_config
+from moma_ac.errors import MomaError
+from moma_ac.training import RunConfig, Trainer
+from moma_common import graph
+from moma_common.spin import StartupError
+
+
+class TrainerNode(Node):
+    def __init__(self):
+        super().__init__("moma_trainer")
+        p = self.declare_parameter
+        run = dict(task=p("task", "HalfCheetah-2x3").value, algo=p("algo", "moma-td3").value,
+                   steps=p("steps", 500_000).value, out=p("out", "runs/trainer").value, seed=p("seed", 0).value,
+                   eval_every_episodes=p("eval_every_episodes", 100).value,
+                   eval_weights=p("eval_weights", 100).value, eval_episodes=p("eval_episodes", 5).value,
+                   max_episode_steps=p("max_episode_steps", 1000).value)
+        learning_starts = p("learning_starts", 25_000).value
+        self.export_mode = p("export", "each_eval").value
+        ns = p("namespace", graph.DEFAULT_NAMESPACE).value
+        if self.export_mode not in ("each_eval", "end"):
+            raise StartupError(f"export must be 'each_eval' or 'end', got {self.export_mode!r}")
+        try:
+            self.trainer = Trainer(RunConfig(**run), make_config(run["algo"], learning_starts=learning_starts),
+                                   resume=p("resume", False).value, progress=False, on_eval=self.on_eval)
+        except MomaError as e:
+            raise StartupError(str(e)) from None
+        self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
+        self.progress_pub = self.create_publisher(String, graph.topic(ns, "training_progress"), 10)
+
+    def export(self, row: dict) -> Path:
+        t = self.trainer
+        out = Path(t.run.out) / "bundles" / f"step_{row['step']:08d}"
+        metrics = {k: row[k] for k in ("eum", "hv", "cardinality", "sparsity", "step")}
+        bundles.export(t.algo.actor, t.spec, out, algorithm=t.run.algo, steps=row["step"], seed=t.run.seed,
+                       config=t.algo_config.to_dict(), metrics=metrics, front=row["front"])
+        return out.resolve()
+
+    def on_eval(self, row: dict) -> None:
+        summary = {k: row[k] for k in ("step", "episode", "eum", "hv", "cardinality", "sparsity", "wall_s")}
+        self.progress_pub.publish(String(data=json.dumps(summary)))
+        final = row["step"] >= self.trainer.run.steps
+        if self.export_mode == "each_eval" or final:
+            path = self.export(row)
+            self.bundle_pub.publish(String(data=str(path)))
+            self.get_logger().info(f"step {row['step']}: EUM {row['eum']:.1f} HV {row['hv']:.3g}; announced {path}")
+
+
+
+def main(args=None) -> int:
+    """Training runs in the main thread: this node only publishes (DDS serves late joiners of the
+    latched policy_bundle by itself), so it needs no executor."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrainerNode()
+        node.trainer.train()
+        node.bundle_pub.wait_for_all_acked()
+        return 0
+    except StartupError as e:
+        print(f"[ERROR] {e}", file=sys.stderr)
+        return 2
+    except MomaError as e:
+        print(f"[ERROR] training failed: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

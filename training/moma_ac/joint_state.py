@@ -1,0 +1,80 @@
+"""Pure conversions between MOMA arrays and the fields of sensor_msgs/JointState (no ROS import).
+
+Observation message of agent i: `name` = the joints it observes (own, neighbours, root, first-appearance
+order), `position`/`velocity` = their qpos/qvel, NaN where MaMuJoCo does not observe that field.
+The policy side rebuilds the actor input from the names by the bundle's observation spec, so the
+message order is free and a message for another agent (other joints) is refused.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import MomaError
+from .testbed import AgentSpec
+
+
+def observation_fields(spec: AgentSpec, joint_qpos: dict[str, float], joint_qvel: dict[str, float]):
+    """(names, position, velocity) for agent `spec` from per-joint qpos/qvel values."""
+    names = spec.observed_joints
+    fields = set(spec.observation)
+    pos = np.array([joint_qpos[j] if (j, "position") in fields else np.nan for j in names], dtype=np.float64)
+    vel = np.array([joint_qvel[j] if (j, "velocity") in fields else np.nan for j in names], dtype=np.float64)
+    return list(names), pos, vel
+
+
+class ObservationDecoder:
+    """Builds agent i's padded actor input from a JointState's (name, position, velocity)."""
+
+    def __init__(self, spec: AgentSpec, input_dim: int):
+        self.spec, self.input_dim = spec, input_dim
+        self._low = np.array([lo for lo, _ in spec.clip])
+        self._high = np.array([hi for _, hi in spec.clip])
+        self._cache_names: tuple | None = None
+        self._cache_index: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _index(self, names) -> tuple[np.ndarray, np.ndarray]:
+        key = tuple(names)
+        if key != self._cache_names:  # names rarely change: resolve them once
+            where = {n: k for k, n in enumerate(key)}
+            if len(where) != len(key):
+                raise MomaError("observation has duplicate joint names")
+            missing = [j for j in self.spec.observed_joints if j not in where]
+            if missing:
+                raise MomaError(f"observation lacks joints {missing} of {self.spec.name}")
+            rows = np.array([where[j] for j, _ in self.spec.observation], dtype=np.int64)
+            is_vel = np.array([f == "velocity" for _, f in self.spec.observation])
+            self._cache_names, self._cache_index = key, (rows, is_vel)
+        return self._cache_index
+
+    def decode(self, names, position, velocity) -> np.ndarray:
+        """-> float32 [input_dim]; raises MomaError for missing joints, wrong lengths, non-finite values."""
+        n = len(names)
+        if len(position) != n or len(velocity) != n:
+            raise MomaError(f"observation has {n} names but {len(position)} positions and {len(velocity)} velocities")
+        rows, is_vel = self._index(names)
+        pos, vel = np.asarray(position, dtype=np.float64), np.asarray(velocity, dtype=np.float64)
+        values = np.where(is_vel, vel[rows], pos[rows])
+        if not np.all(np.isfinite(values)):
+            raise MomaError("observation has NaN/inf in an observed field")
+        out = np.zeros(self.input_dim, dtype=np.float32)
+        out[: len(values)] = np.clip(values, self._low, self._high)
+        return out
+
+
+def validate_action(effort, names, spec: AgentSpec) -> np.ndarray:
+    """Check an action message against agent `spec`: names (if given) equal its actuated joints, right
+    length, finite. Returns torques clipped to [-1, 1]; raises MomaError naming the problem."""
+    e = np.asarray(effort, dtype=np.float64)
+    if names and tuple(names) != spec.actuated_joints:
+        raise MomaError(f"action joint names {list(names)} are not {list(spec.actuated_joints)}")
+    if e.shape != (spec.act_dim,):
+        raise MomaError(f"action has {e.size} efforts, expected {spec.act_dim}")
+    if not np.all(np.isfinite(e)):
+        raise MomaError("action has NaN/inf efforts")
+    return np.clip(e, -1.0, 1.0)
+
+
+def preference_tag(omega: np.ndarray) -> str:
+    """The text an agent writes into its action's header.frame_id: the normalised omega it acted with.
+    Every agent formats the same validated omega identically, so the sim can check they agree."""
+    return "omega=" + ",".join(f"{float(x):.9g}" for x in np.asarray(omega, dtype=np.float32))
