@@ -13,6 +13,7 @@ import time
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -67,6 +68,7 @@ class SimNode(Node):
         self.done = Future()
         self.paused, self.episode, self.total_steps, self.preference = False, 0, 0, None
         self.answered_once = [False] * n
+        self.tolerated_tags = frozenset()
         self.actions = np.zeros((n, self.spec.act_dim))
         self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
         self.rate_window = (time.monotonic(), 0)
@@ -97,6 +99,7 @@ class SimNode(Node):
                                f"in {self.ep_steps} steps (preference {self.preference})")
         self.episode += 1
         if self.episodes and self.episode >= self.episodes:
+            self.episode_pub.wait_for_all_acked(Duration(seconds=2.0))  # deliver the summary before exiting
             self.done.set_result(0)
             return
         self.start_episode()
@@ -157,16 +160,20 @@ class SimNode(Node):
     def try_step_lockstep(self, timed_out: bool) -> None:
         if self.paused:
             return
-        tags = {a[0] for a in self.answers if a is not None}
-        if len(tags) > 1 and not timed_out:
+        tags = frozenset(a[0] for a in self.answers if a is not None)
+        if len(tags) > 1 and not timed_out and tags != self.tolerated_tags:
             # agents disagree on omega (a new preference reached some of them first): ask the same step
-            # again so that all of them switch on the same step; give up after action_timeout
+            # again so that all of them switch on the same step. If they still disagree after
+            # action_timeout (an agent never got it), step on and stop waiting for this disagreement.
             if self.disagree_since is None:
                 self.disagree_since = time.monotonic()
             if time.monotonic() - self.disagree_since < self.action_timeout:
                 self.sim_counters.count("preference_resyncs")
                 self.publish_observations(resend=True)
                 return
+            self.tolerated_tags = tags
+            self.get_logger().warn(f"agents act with different preferences: {sorted(tags)}")
+        if len(tags) > 1:
             self.sim_counters.count("preference_disagreements")
         actions = np.zeros((self.spec.n_agents, self.spec.act_dim))
         for i, a in enumerate(self.answers):

@@ -1,0 +1,142 @@
+"""Helpers for ROS graph tests: real processes on a private ROS_DOMAIN_ID, an in-test listener node,
+and reaping of every child process by pid."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+PY = sys.executable
+_rng = random.Random(os.getpid() ^ int(time.time() * 1e6))
+
+
+def fresh_domain_id() -> int:
+    return _rng.randint(1, 100)
+
+
+def ros_args(**params) -> list[str]:
+    out = ["--ros-args"]
+    for k, v in params.items():
+        if k == "node_name":
+            out += ["-r", f"__node:={v}"]
+            continue
+        if isinstance(v, (list, tuple)):
+            v = "[" + ",".join(str(float(x)) for x in v) + "]"
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def sim_cmd(**params) -> list[str]:
+    return [PY, "-m", "moma_sim.sim_node", *ros_args(**params)]
+
+
+def policy_cmd(bundle, agent: int, **params) -> list[str]:
+    return [PY, "-m", "moma_agents.policy_node",
+            *ros_args(bundle=str(bundle), agent=agent, node_name=f"moma_policy_{agent}", **params)]
+
+
+class Processes:
+    """Starts processes with the test's ROS environment; `close()` reaps every one of them by pid."""
+
+    def __init__(self, domain_id: int, log_dir: Path):
+        self.env = {**os.environ, "ROS_DOMAIN_ID": str(domain_id), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+                    "PYTHONUNBUFFERED": "1"}
+        self.log_dir, self.procs = log_dir, {}
+
+    def start(self, name: str, cmd: list[str], prefix: list[str] | None = None) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "w")
+        p = subprocess.Popen([*(prefix or []), *cmd], env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                             start_new_session=True)
+        self.procs[name] = p
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.log_dir / f"{name}.log").read_text()
+
+    def close(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        deadline = time.monotonic() + 5
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+        assert all(p.poll() is not None for p in self.procs.values())
+
+
+class Listener:
+    """In-test node: records episodes, actions (stamp, preference tag, effort) and diagnostics."""
+
+    def __init__(self, domain_id: int, n_agents: int, namespace: str = "/moma"):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float32MultiArray, String
+        from moma_common import graph
+
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node("moma_test_listener", context=self.ctx)
+        self.episodes, self.actions, self.diag = [], defaultdict(list), {}
+        self.cond = threading.Condition()
+        self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.LOCKSTEP)
+        for i in range(n_agents):
+            self.node.create_subscription(JointState, graph.action_topic(namespace, i),
+                                          lambda m, i=i: self._on_action(i, m), graph.LOCKSTEP)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
+        self.bundle_pub = self.node.create_publisher(String, graph.bundle_topic(namespace), graph.LATCHED)
+        self.Float32MultiArray, self.String, self.graph = Float32MultiArray, String, graph
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.running and self.ctx.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _notify(self, fn):
+        with self.cond:
+            fn()
+            self.cond.notify_all()
+
+    def _on_episode(self, m):
+        self._notify(lambda: self.episodes.append(json.loads(m.data)))
+
+    def _on_action(self, i, m):
+        stamp = self.graph.stamp_to_ns(m.header.stamp)
+        self._notify(lambda: self.actions[i].append((stamp, m.header.frame_id, list(m.effort))))
+
+    def _on_diag(self, m):
+        self._notify(lambda: [self.diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status])
+
+    def wait_for(self, predicate, timeout: float, what: str):
+        with self.cond:
+            if not self.cond.wait_for(predicate, timeout=timeout):
+                raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+
+    def publish_preference(self, values):
+        self.pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
+
+    def publish_bundle(self, path):
+        self.bundle_pub.publish(self.String(data=str(path)))
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        self.ctx.try_shutdown()

@@ -1,0 +1,145 @@
+"""ROS graph tests: real sim and policy processes, each test on its own ROS_DOMAIN_ID."""
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from ros_graph import REPO, Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+
+TASK = "HalfCheetah-2x3"
+
+
+@pytest.fixture
+def ros(tmp_path):
+    dom = fresh_domain_id()
+    procs = Processes(dom, tmp_path)
+    listener = Listener(dom, n_agents=2)
+    yield procs, listener
+    listener.close()
+    procs.close()
+
+
+@pytest.fixture
+def second_bundle(tmp_path, cheetah_spec):
+    from moma_ac import bundle
+    from moma_ac.networks import MultiHeadActor
+    torch.manual_seed(11)
+    s = cheetah_spec
+    return bundle.export(MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64)), s,
+                         tmp_path / "bundle_b", algorithm="moma-td3", steps=1, seed=11)
+
+
+def offline_returns(bundle_path, omega, seeds, steps):
+    """moma_ac evaluation of the same bundle, one episode at a time (the per-step computation of the nodes)."""
+    from moma_ac import bundle, testbed
+    from moma_ac.evaluation import run_episodes
+    torch.set_num_threads(1)
+    policy = bundle.team_policy(bundle.load_team(bundle_path))
+    out = []
+    for s in seeds:
+        env = testbed.make(TASK, max_episode_steps=steps)
+        out.append(run_episodes(policy, [env], np.array([omega]), [s])[0])
+    return np.array(out)
+
+
+def test_nodes_start_from_colcon_install_and_python_m(ros, actor_and_bundle):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    exe = REPO / "ros_ws/install/moma_sim/lib/moma_sim/sim_node"
+    assert exe.is_file(), "colcon build of ros_ws did not install sim_node"
+    procs.start("sim", [str(exe), *sim_cmd(episodes=1, max_episode_steps=30)[3:]])
+    policy_exe = REPO / "ros_ws/install/moma_agents/lib/moma_agents/policy_node"
+    procs.start("agent_0", [str(policy_exe), *policy_cmd(path, 0)[3:]])
+    procs.start("agent_1", policy_cmd(path, 1))  # python -m
+    lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
+    assert lis.episodes[0]["steps"] == 30 and procs.procs["sim"].wait(timeout=10) == 0
+
+
+def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    omega, seed, steps, k = [0.7, 0.3], 5, 150, 2
+    procs.start("sim", sim_cmd(seed=seed, episodes=k, max_episode_steps=steps))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=omega))
+    lis.wait_for(lambda: len(lis.episodes) == k, 90, f"{k} episodes")
+    ros_returns = np.array([e["return"] for e in lis.episodes])
+    assert all(e["deadline_misses"] == [0, 0] for e in lis.episodes)
+    # Same float32 actor inputs, same ops at batch 1, same float64 physics: equal up to float64 summation
+    # round-off of the returns (the JSON round-trip is exact).
+    np.testing.assert_allclose(ros_returns, offline_returns(path, omega, [seed, seed + 1], steps), rtol=0, atol=1e-9)
+
+
+def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundle):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=1000))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 60, "100 steps")
+    lis.publish_preference([0.0, 2.0])  # normalised to (0, 1)
+    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("omega") == "[0.0, 1.0]"
+                             for i in range(2)), 10, "omega (0, 1) in force on both agents")
+    bads = ([1.0, 2.0, 3.0], [float("nan"), 1.0], [float("inf"), 1.0], [-1.0, 2.0], [0.0, 0.0])
+    for k, bad in enumerate(bads, start=1):  # one at a time: the latched topic keeps depth 1
+        lis.publish_preference(bad)
+        lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_preferences") == str(k)
+                                 for i in range(2)), 10, f"rejected_preferences == {k} in /diagnostics")
+    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode")
+    switch = []
+    for i in range(2):
+        by_stamp = {}
+        for stamp, tag, _ in lis.actions[i]:
+            by_stamp[stamp] = tag  # re-asked steps: the last answer is the one the sim used
+        tags = [by_stamp[s] for s in sorted(by_stamp)]
+        assert tags[0] == "omega=1,0" and tags[-1] == "omega=0,1"
+        first_new = tags.index("omega=0,1")
+        assert set(tags[first_new:]) == {"omega=0,1"}  # invalid preferences never took over
+        switch.append(sorted(by_stamp)[first_new])
+    assert switch[0] == switch[1]  # both agents switched on the same step
+    assert lis.episodes[0]["deadline_misses"] == [0, 0]
+
+
+def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    for i in range(2):  # a bundle copy holding only the manifest and this agent's weights
+        own = tmp_path / f"only_{i}"
+        own.mkdir()
+        shutil.copy(path / "manifest.json", own)
+        shutil.copy(path / f"agent_{i}.safetensors", own)
+        procs.start(f"agent_{i}", policy_cmd(own, i))
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=50))
+    lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
+    node = lis.node
+    for i in range(2):
+        subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(f"moma_policy_{i}", "/")}
+        pubs = {t for t, _ in node.get_publisher_names_and_types_by_node(f"moma_policy_{i}", "/")}
+        assert f"/moma/agent_{i}/observation" in subs
+        assert not any("observation" in t and f"agent_{i}/" not in t for t in subs), subs
+        assert subs <= {f"/moma/agent_{i}/observation", "/moma/preference", "/moma/policy_bundle",
+                        "/parameter_events"}, subs
+        assert {t for t in pubs if "agent_" in t} == {f"/moma/agent_{i}/action"}
+
+
+def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_bundle, tmp_path):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    from moma_ac import bundle, testbed
+    from moma_ac.networks import MultiHeadActor
+    hopper = testbed.task_spec("Hopper-3x1")
+    wrong = bundle.export(MultiHeadActor(hopper.obs_dim, hopper.act_dims, 2, (64, 64)), hopper,
+                          tmp_path / "hopper", algorithm="moma-td3", steps=0, seed=0)
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=800))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 60, "100 steps")
+    lis.publish_bundle(wrong)  # refused: other task; the old weights keep running
+    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_bundles") == "1"
+                             for i in range(2)), 10, "the Hopper bundle refused")
+    lis.publish_bundle(second_bundle)
+    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode")
+    assert lis.episodes[0]["deadline_misses"] == [0, 0] and lis.episodes[0]["steps"] == 800
+    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("bundle_swaps") == "1"
+                             for i in range(2)), 10, "bundle_swaps == 1")
