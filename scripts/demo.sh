@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Set everything up, then: a short MOMA-TD3 training run, its coverage-set evaluation, and a bundle export.
+# Set everything up, then: a short MOMA-TD3 training run, its evaluation and bundle export, then the ROS
+# stack on that bundle with omega switched live.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -10,3 +11,6 @@ moma-train --task HalfCheetah-2x3 --algo moma-td3 --steps 15000 --learning-start
   --max-episode-steps 250 --eval-every-episodes 20 --eval-weights 11 --eval-episodes 2 --seed 0 --out "$RUN"
 moma-eval "$RUN" --weights 21 --episodes 2
 moma-export "$RUN" --out "$RUN-bundle"
+# The ROS stack on that bundle: one sim process + one policy process per agent (lockstep), omega changed
+# at runtime through the preference topic; each episode's vector return is printed.
+python scripts/demo_live.py "$RUN-bundle" HalfCheetah-2x3 2 300
