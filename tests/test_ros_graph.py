@@ -143,3 +143,23 @@ def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_
     assert lis.episodes[0]["deadline_misses"] == [0, 0] and lis.episodes[0]["steps"] == 800
     lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("bundle_swaps") == "1"
                              for i in range(2)), 10, "bundle_swaps == 1")
+
+
+def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, second_bundle):
+    import subprocess
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("agent_0", policy_cmd(path, 0))
+    env = procs.env
+    bin_ = REPO / ".venv/bin"
+    out = subprocess.run([str(bin_ / "moma-pref"), "0.2", "0.8", "--wait", "20"], env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("omega") == "[0.2, 0.8]", 10, "omega set")
+    out = subprocess.run([str(bin_ / "moma-announce"), str(second_bundle), "--wait", "20"], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("bundle") == str(second_bundle.resolve()),
+                 10, "bundle swapped")
+    bad = subprocess.run([str(bin_ / "moma-pref"), "-1", "2"], env=env, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "must be finite" in bad.stderr

@@ -6,11 +6,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 import numpy as np
-import rclpy
-from rclpy.duration import Duration
 from std_msgs.msg import Float32MultiArray
 
 from moma_common import graph
@@ -28,28 +25,25 @@ def main(argv=None) -> int:
     if not np.all(np.isfinite(w)) or np.any(w < 0) or not w.sum() > 0:
         print("moma-pref: error: weights must be finite, >= 0 and not all zero", file=sys.stderr)
         return 2
-    rclpy.init()
-    node = rclpy.create_node("moma_pref")
-    try:
-        pub = node.create_publisher(Float32MultiArray, graph.preference_topic(args.namespace), graph.LATCHED)
-        deadline = time.monotonic() + args.wait
-        while pub.get_subscription_count() < args.expect and time.monotonic() < deadline:
-            time.sleep(0.05)
-        pub.publish(Float32MultiArray(data=[float(x) for x in w]))
-        acked = pub.wait_for_all_acked(Duration(seconds=max(0.1, deadline - time.monotonic())))
-        print(f"preference {w.tolist()} -> {pub.get_subscription_count()} subscriber(s)"
-              f"{'' if acked else ' (not all acknowledged)'}")
-        if args.hold:
-            try:
-                while True:
-                    time.sleep(1.0)
-            except KeyboardInterrupt:
-                pass
-        return 0 if acked else 1
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    msg = Float32MultiArray(data=[float(x) for x in w])
+    if args.hold:  # stay up as the latched publisher, so nodes that join later get this omega
+        import rclpy
+        rclpy.init()
+        node = rclpy.create_node("moma_pref")
+        node.create_publisher(Float32MultiArray, graph.preference_topic(args.namespace), graph.LATCHED).publish(msg)
+        print(f"preference {w.tolist()} published; holding (Ctrl-C to stop)")
+        try:
+            rclpy.spin(node)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+        return 0
+    count, acked = graph.publish_latched(Float32MultiArray, graph.preference_topic(args.namespace), msg,
+                                         args.expect, args.wait)
+    print(f"preference {w.tolist()} -> {count} subscriber(s){'' if acked else ' (not all acknowledged)'}")
+    return 0 if acked else 1
 
 if __name__ == "__main__":
     raise SystemExit(main())

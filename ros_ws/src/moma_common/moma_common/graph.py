@@ -40,3 +40,26 @@ def stamp_to_ns(stamp) -> int:
 
 def ns_to_stamp(ns: int, stamp) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float = 5.0) -> tuple[int, bool]:
+    """One-shot CLI publish on a LATCHED topic: wait (bounded) for `expect` subscribers, publish, wait
+    for their acknowledgements. Returns (matched subscribers, all acknowledged)."""
+    import time
+
+    import rclpy
+    from rclpy.duration import Duration
+
+    rclpy.init()
+    node = rclpy.create_node("moma_cli_publisher")
+    try:
+        pub = node.create_publisher(msg_type, topic_name, LATCHED)
+        deadline = time.monotonic() + wait
+        while pub.get_subscription_count() < expect and time.monotonic() < deadline:
+            time.sleep(0.05)  # a CLI waiting for discovery: there is no executor to block
+        pub.publish(msg)
+        acked = pub.wait_for_all_acked(Duration(seconds=max(0.1, deadline - time.monotonic())))
+        return pub.get_subscription_count(), acked
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()

@@ -3,11 +3,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
-import rclpy
-from rclpy.duration import Duration
 from std_msgs.msg import String
 
 from moma_ac import bundle as bundles
@@ -29,22 +26,11 @@ def main(argv=None) -> int:
     except MomaError as e:
         print(f"moma-announce: error: {e}", file=sys.stderr)
         return 2
-    rclpy.init()
-    node = rclpy.create_node("moma_announce")
-    try:
-        pub = node.create_publisher(String, graph.bundle_topic(args.namespace), graph.LATCHED)
-        deadline = time.monotonic() + args.wait
-        while pub.get_subscription_count() < args.expect and time.monotonic() < deadline:
-            time.sleep(0.05)  # a CLI waiting for discovery: no executor to block
-        pub.publish(String(data=str(Path(args.bundle).resolve())))
-        acked = pub.wait_for_all_acked(Duration(seconds=max(0.1, deadline - time.monotonic())))
-        print(f"announced {Path(args.bundle).resolve()} to {pub.get_subscription_count()} subscriber(s)"
-              f"{'' if acked else ' (not all acknowledged)'}")
-        return 0 if acked and pub.get_subscription_count() >= args.expect else 1
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
+    path = Path(args.bundle).resolve()
+    count, acked = graph.publish_latched(String, graph.bundle_topic(args.namespace), String(data=str(path)),
+                                         args.expect, args.wait)
+    print(f"announced {path} to {count} subscriber(s){'' if acked else ' (not all acknowledged)'}")
+    return 0 if acked and count >= args.expect else 1
 
 if __name__ == "__main__":
     raise SystemExit(main())
