@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -72,6 +73,7 @@ class SimNode(Node):
         self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
         self.rate_window = (time.monotonic(), 0)
         self.step_rate = 0.0
+        self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
         self.start_episode()
         if self.mode == "lockstep":
             self.create_timer(min(0.01, self.action_timeout / 4), self.lockstep_tick)
@@ -174,6 +176,8 @@ class SimNode(Node):
             self.get_logger().warn(f"agents act with different preferences: {sorted(tags)}")
         if len(tags) > 1:
             self.sim_counters.count("preference_disagreements")
+        if not timed_out:
+            self.round_trips.append(time.monotonic() - self.published_at)
         actions = np.zeros((self.spec.n_agents, self.spec.act_dim))
         for i, a in enumerate(self.answers):
             if a is None:
@@ -227,6 +231,9 @@ class SimNode(Node):
     def publish_diagnostics(self) -> None:
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
                  "mode": self.mode, "paused": self.paused}
+        if self.round_trips:
+            p50, p99 = np.percentile(np.array(self.round_trips) * 1e3, [50, 99])
+            extra.update(round_trip_p50_ms=round(float(p50), 3), round_trip_p99_ms=round(float(p99), 3))
         statuses = [self.sim_counters.status(extra)] + [c.status() for c in self.counters]
         self.diag_pub.publish(diagnostic_array(self, statuses))
 

@@ -1,0 +1,92 @@
+"""Lockstep steps/s of the real stack (sim + one policy process per agent, real bundle) vs the bare rclpy
+echo of ../shared/bench/reference_ros_echo.py with the same agent count; observation-to-last-action
+latency; realtime Hopper-3x1 (125 Hz) deadline-miss rate.
+
+    python bench/ros.py BUNDLE_2x3 BUNDLE_6x1 BUNDLE_HOPPER_3x1 [--seconds 10] [--realtime-seconds 60]
+Bundles may be untrained (moma-export of any run, or the test fixtures): speed does not depend on weights.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import subprocess
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+
+from common import reference
+
+
+def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) -> dict:
+    dom = random.randint(1, 100)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", task, "--bundle", bundle,
+                              "--mode", mode, "--max-episode-steps", "1000000"], env=env,
+                             stdout=subprocess.DEVNULL, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=dom)
+    node = rclpy.create_node("moma_bench", context=ctx)
+    diag = {}
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: [diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status], 10)
+    try:
+        first = None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # agents answering: steps advance
+            _spin(node, ctx)
+            s = int(diag.get("moma_sim", {}).get("steps", 0))
+            agents_up = all(f"moma_policy/agent_{i}" in diag for i in range(n_agents))
+            if s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0:
+                first = (time.monotonic(), s, {k: int(v.get("deadline_misses", 0)) for k, v in diag.items()})
+                break
+        if first is None:
+            raise SystemExit(f"{task}: the stack did not start stepping")
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            _spin(node, ctx)
+        sim = diag["moma_sim"]
+        steps = int(sim["steps"]) - first[1]
+        misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("moma_sim/"))
+        return {"rate": steps / (time.monotonic() - first[0]), "p50": sim.get("round_trip_p50_ms"),
+                "p99": sim.get("round_trip_p99_ms"), "steps": steps, "misses": misses, "n": n_agents}
+    finally:
+        os.killpg(stack.pid, 2)
+        stack.wait(timeout=20)
+        node.destroy_node()
+        ctx.try_shutdown()
+
+
+def _spin(node, ctx):
+    from rclpy.executors import SingleThreadedExecutor
+    ex = getattr(node, "_bench_ex", None)
+    if ex is None:
+        ex = node._bench_ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+    ex.spin_once(timeout_sec=0.05)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("bundle_2x3")
+    p.add_argument("bundle_6x1")
+    p.add_argument("bundle_hopper")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--realtime-seconds", type=float, default=60.0)
+    a = p.parse_args()
+    for task, bundle, n in (("HalfCheetah-2x3", a.bundle_2x3, 2), ("HalfCheetah-6x1", a.bundle_6x1, 6)):
+        ours = run_stack(bundle, task, "lockstep", a.seconds, n)
+        ref = reference("reference_ros_echo.py", "--agents", n, "--seconds", a.seconds)
+        print(f"ros_lockstep_ratio={ours['rate'] / ref['reference_lockstep_steps_per_s']:.2f} (ours {ours['rate']:.0f} "
+              f"steps/s, reference echo {ref['reference_lockstep_steps_per_s']:.0f} steps/s, {task}, {n} agents; "
+              f"observation->last action p50 {ours['p50']} ms p99 {ours['p99']} ms; echo p50 {ref['p50_ms']} "
+              f"p99 {ref['p99_ms']} ms)", flush=True)
+    rt = run_stack(a.bundle_hopper, "Hopper-3x1", "realtime", a.realtime_seconds, 3)
+    print(f"realtime_deadline_miss_rate={rt['misses'] / max(1, rt['steps'] * 3):.4%} (Hopper-3x1 at 125 Hz, "
+          f"{rt['steps']} steps x 3 agents over {a.realtime_seconds:.0f} s, {rt['rate']:.1f} steps/s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()

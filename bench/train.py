@@ -1,0 +1,56 @@
+"""End-to-end moma-train throughput, and batched vs one-at-a-time coverage-set evaluation.
+
+    python bench/train.py [--steps 20000] [--weights 20 --episodes 5]
+"""
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--steps", type=int, default=20_000)
+    p.add_argument("--learning-starts", type=int, default=5_000)
+    p.add_argument("--weights", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=5)
+    p.add_argument("--episode-steps", type=int, default=200)
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args()
+    import torch
+
+    from moma_ac.algos import make_config
+    from moma_ac.evaluation import evaluate
+    from moma_ac.training import RunConfig, Trainer, actor_policy
+
+    torch.set_num_threads(args.threads)
+    with tempfile.TemporaryDirectory() as out:
+        run = RunConfig(task="HalfCheetah-2x3", steps=args.steps, out=out, eval_every_episodes=10 ** 9, eval_weights=1,
+                        eval_episodes=1, max_episode_steps=1000, threads=args.threads)
+        trainer = Trainer(run, make_config("moma-td3", learning_starts=args.learning_starts), progress=False)
+        t = time.perf_counter()
+        while trainer.state["step"] < args.steps:
+            trainer.run_episode()
+        sps = args.steps / (time.perf_counter() - t)
+        print(f"train_env_steps_per_s={sps:.1f} (moma-train loop: acting + stepping + updating, HalfCheetah-2x3, "
+              f"{args.steps} steps incl. {args.learning_starts} random, {args.threads} thread)", flush=True)
+        policy = actor_policy(trainer.algo.actor)
+    n = args.weights * args.episodes
+    kw = dict(n_weights=args.weights, episodes_per_weight=args.episodes, max_episode_steps=args.episode_steps)
+    evaluate(policy, "HalfCheetah-2x3", **dict(kw, n_weights=2, episodes_per_weight=1))  # warm-up
+    t = time.perf_counter()
+    batched = evaluate(policy, "HalfCheetah-2x3", **kw)
+    tb = time.perf_counter() - t
+    t = time.perf_counter()
+    single = evaluate(policy, "HalfCheetah-2x3", batch_size=1, **kw)
+    ts = time.perf_counter() - t
+    diff = np.abs(batched.returns - single.returns).max()
+    print(f"eval_batched_speedup={ts / tb:.2f} (batched {n / tb:.2f} episodes/s, one at a time {n / ts:.2f} episodes/s, "
+          f"{n} episodes x {args.episode_steps} steps; max |return difference| {diff:.3g})", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,76 @@
+"""MOMA-TD3 update throughput vs ../shared/bench/reference_update.py on identical shapes.
+
+    python bench/update.py [--seconds 10]
+prints one line per (task shapes, threads): update_speedup=<ours/reference> (...), plus the fraction of
+this machine's measured fp32 GEMM peak (256x256 matmul) that one of our updates reaches.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+
+from common import SHAPES, reference
+
+
+def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float) -> dict:
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+    from types import SimpleNamespace
+
+    from moma_ac.algos import make_algo
+
+    torch.set_num_threads(threads)
+    torch.manual_seed(0)
+    algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d))
+    B = 256
+    w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))
+    b = {"obs": torch.randn(B, agents, obs), "next_obs": torch.randn(B, agents, obs),
+         "actions": torch.rand(B, agents, act) * 2 - 1, "reward": torch.randn(B, d), "terminated": torch.zeros(B), "w": w}
+    with FlopCounterMode(display=False) as fc:  # one critic-only + one actor update = 2 updates
+        algo.update(b)
+        algo.update(b)
+    flops_per_update = fc.get_total_flops() / 2
+    for _ in range(30):
+        algo.update(b)
+    n, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        algo.update(b)
+        n += 1
+    a = torch.randn(256, 256)
+    for _ in range(50):
+        a @ a
+    t, reps = time.perf_counter(), 2000
+    for _ in range(reps):
+        a @ a
+    peak = 2 * 256 ** 3 * reps / (time.perf_counter() - t)
+    rate = n / (time.perf_counter() - start)
+    return {"rate": rate, "flops": flops_per_update, "peak": peak}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--inner", nargs=5, help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.inner:  # measured in a fresh process so thread settings do not leak between cases
+        print(json.dumps(ours(*map(int, args.inner[:4]), threads=int(args.inner[4]), seconds=args.seconds)))
+        return
+    for task, (n, o, a, d) in SHAPES.items():
+        for threads in args.threads:
+            mine = json.loads(subprocess.run([sys.executable, __file__, "--seconds", str(args.seconds), "--inner",
+                                              str(n), str(o), str(a), str(d), str(threads)],
+                                             capture_output=True, text=True, check=True).stdout)
+            ref = reference("reference_update.py", "--agents", n, "--obs", o, "--act", a, "--objectives", d,
+                            "--threads", threads, "--seconds", args.seconds)["reference_updates_per_s"]
+            frac = mine["rate"] * mine["flops"] / (mine["peak"] * threads)
+            print(f"update_speedup={mine['rate'] / ref:.2f} (ours {mine['rate']:.1f}/s, reference {ref:.1f}/s, {task}, "
+                  f"{threads} thread{'s' if threads > 1 else ''}; {mine['flops'] / 1e6:.0f} MFLOP/update, "
+                  f"{frac:.0%} of the measured fp32 GEMM peak {mine['peak'] / 1e9:.0f} GFLOP/s/thread)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
