@@ -41,13 +41,14 @@ class PolicyNode(Node):
         self.index = p("agent", -1).value
         initial = list(p("initial_preference", [0.0]).value)
         ns = p("namespace", graph.DEFAULT_NAMESPACE).value
+        task = p("task", "").value  # optional: refuse a bundle trained for another task
         if not path:
             raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
         if self.index < 0:
             raise StartupError("parameter 'agent' (this node's agent index) is required")
         torch.set_num_threads(1)  # one small MLP per step: threads only add latency
         try:
-            self.policy = bundles.load_agent(path, self.index)
+            self.policy = bundles.load_agent(path, self.index, task_id=task or None)
             d = self.policy.omega_dim
             self.omega = validate(initial, d) if initial != [0.0] else np.full(d, 1.0 / d)
         except MomaError as e:
@@ -72,7 +73,9 @@ class PolicyNode(Node):
 
     def on_observation(self, msg: JointState) -> None:
         stamp = graph.stamp_to_ns(msg.header.stamp)
-        if stamp < self.last_stamp:
+        # older than the last answered step: out of order, unless it is stamp 0, the first step of a
+        # (re)started sim, which the sim re-sends until answered
+        if stamp < self.last_stamp and stamp != 0:
             self.counters.count("rejected_stale_observations")
             return
         policy, decoder, joints = self.active

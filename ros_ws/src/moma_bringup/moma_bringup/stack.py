@@ -36,7 +36,7 @@ def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
            "max_episode_steps": args.max_episode_steps, "namespace": args.namespace}
     cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim)])]
     for i in range(n_agents):
-        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "namespace": args.namespace}
+        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "namespace": args.namespace, "task": args.task}
         if args.preference:
             params["initial_preference"] = args.preference
         cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node", *ros_args(params, f"moma_policy_{i}")]))

@@ -4,11 +4,20 @@ from __future__ import annotations
 import sys
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 
 
 class StartupError(Exception):
     """Bad configuration found at start-up: logged as one line, exit code 2."""
+
+
+def check_parameters(node) -> None:
+    """Refuse parameters given on the command line that the node never declared (typos stay silent otherwise)."""
+    unknown = sorted(set(node._parameter_overrides) - set(node._parameters))
+    if unknown:
+        raise StartupError(f"{node.get_name()}: unknown parameter(s) {', '.join(unknown)}; "
+                           f"declared: {', '.join(sorted(node._parameters))}")
 
 
 def run_node(node_factory, args=None) -> int:
@@ -18,6 +27,7 @@ def run_node(node_factory, args=None) -> int:
     code, node = 0, None
     try:
         node = node_factory()
+        check_parameters(node)
         executor = EventsExecutor()
         executor.add_node(node)
         done = getattr(node, "done", None)  # an rclpy Future a node completes with its exit code
@@ -27,7 +37,7 @@ def run_node(node_factory, args=None) -> int:
             executor.spin_once(timeout_sec=0.1)
         if done is not None and done.done():
             code = int(done.result() or 0)
-    except StartupError as e:
+    except (StartupError, ParameterException) as e:  # wrong parameter types land here too
         print(f"[ERROR] {e}", file=sys.stderr)
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -15,7 +16,7 @@ from moma_ac.algos import make_config
 from moma_ac.errors import MomaError
 from moma_ac.training import RunConfig, Trainer
 from moma_common import graph
-from moma_common.spin import StartupError
+from moma_common.spin import StartupError, check_parameters
 
 
 class TrainerNode(Node):
@@ -66,10 +67,11 @@ def main(args=None) -> int:
     node = None
     try:
         node = TrainerNode()
+        check_parameters(node)
         node.trainer.train()
         node.bundle_pub.wait_for_all_acked()
         return 0
-    except StartupError as e:
+    except (StartupError, ParameterException) as e:
         print(f"[ERROR] {e}", file=sys.stderr)
         return 2
     except MomaError as e:

@@ -1,0 +1,206 @@
+"""Robustness: bad input on every boundary, dead and restarted nodes, interrupted training (issue 6)."""
+import json
+import os
+import random
+import signal
+import subprocess
+import time
+
+import pytest
+
+from conftest import BIN, run_cli
+from ros_graph import PY, Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+
+
+@pytest.fixture
+def ros(tmp_path):
+    dom = fresh_domain_id()
+    procs = Processes(dom, tmp_path)
+    listener = Listener(dom, n_agents=2)
+    yield procs, listener
+    listener.close()
+    procs.close()
+
+
+def diag_of(lis, name):
+    return lis.diag.get(name, {})
+
+
+# --- 5. configuration -------------------------------------------------------------------------
+@pytest.mark.parametrize("cmd,text", [
+    (sim_cmd(task="Nope-1x1"), "unknown task id"),
+    (sim_cmd(mode="fast"), "mode must be"),
+    (sim_cmd(bogus=1), "unknown parameter(s) bogus"),
+    (sim_cmd(seed="abc"), "expecting type 'INTEGER'"),
+    ([PY, "-m", "moma_agents.policy_node", "--ros-args", "-p", "agent:=0"], "parameter 'bundle'"),
+    (policy_cmd("/nonexistent/bundle", 0), "is not a directory"),
+])
+def test_bad_configuration_fails_at_startup(cmd, text):
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and text in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_policy_node_refuses_a_bundle_for_another_task(actor_and_bundle):
+    _, path = actor_and_bundle
+    out = subprocess.run(policy_cmd(path, 0, task="Hopper-3x1"), capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "trained for task 'HalfCheetah-2x3', not 'Hopper-3x1'" in out.stderr
+
+
+# --- 1. topics ----------------------------------------------------------------------------------
+def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):
+    from sensor_msgs.msg import JointState
+    from moma_ac import bundle, testbed
+    from moma_ac.joint_state import observation_fields
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("agent_0", policy_cmd(path, 0))
+    pub = lis.node.create_publisher(JointState, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
+    lis.wait_for(lambda: "moma_policy/agent_0" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
+    spec = testbed.task_spec("HalfCheetah-2x3").agents[0]
+    names, pos, vel = observation_fields(spec, {j: 0.1 for j in spec.observed_joints},
+                                         {j: 0.2 for j in spec.observed_joints})
+
+    def send(stamp, n=names, p=pos, v=vel):
+        m = JointState()
+        m.header.stamp.sec = stamp
+        m.name, m.position, m.velocity = list(n), [float(x) for x in p], [float(x) for x in v]
+        pub.publish(m)
+
+    send(10)
+    lis.wait_for(lambda: len(lis.actions[0]) == 1, 10, "an answer to a valid observation")
+    bad_nan = pos.copy()
+    bad_nan[names.index("bfoot")] = float("nan")
+    send(11, p=pos[:-1])                       # wrong length
+    send(12, p=bad_nan)                        # NaN in an observed field
+    send(13, n=[], p=[], v=[])                 # empty
+    send(14, n=["x"] * len(names))             # wrong joint names
+    send(5)                                    # out of order (older than the last answered)
+    send(20, p=pos * 1e30, v=vel * 1e30)       # huge but finite: answered, torques bounded
+    lis.wait_for(lambda: len(lis.actions[0]) == 2, 10, "an answer to the huge observation")
+    stamp, _, effort = lis.actions[0][-1]
+    assert stamp == 20 * 10 ** 9 and all(abs(e) <= 1 for e in effort)
+    # bad preferences and bundles: rejected, the previous ones stay in force
+    def counted(key, k):  # latched topics keep depth 1: each message is delivered before the next
+        lis.wait_for(lambda: diag_of(lis, "moma_policy/agent_0").get(key) == str(k), 15, f"{key} == {k}")
+
+    for k, bad in enumerate(([], [1.0], [float("nan"), 1.0]), start=1):
+        lis.publish_preference(bad)
+        counted("rejected_preferences", k)
+    truncated = tmp_path / "truncated"
+    import shutil
+    shutil.copytree(path, truncated)
+    (truncated / "agent_0.safetensors").write_bytes((path / "agent_0.safetensors").read_bytes()[:64])
+    for k, b in enumerate(("", "/nonexistent", truncated), start=1):
+        lis.publish_bundle(b)
+        counted("rejected_bundles", k)
+    d = diag_of(lis, "moma_policy/agent_0")
+    assert d["rejected_observations"] == "4" and d["rejected_stale_observations"] == "1", d
+    assert d["omega"] == "[0.5, 0.5]" and d["bundle"] == str(path)
+    for k in range(10_000):  # a burst of 10k observations
+        send(100 + k)
+    lis.wait_for(lambda: lis.actions[0][-1][0] == (100 + 9_999) * 10 ** 9, 60, "the last flood message answered")
+    assert procs.procs["agent_0"].poll() is None
+
+
+def test_sim_rejects_bad_actions_and_survives_a_flood(ros):
+    from sensor_msgs.msg import JointState
+    procs, lis = ros
+    stamps = []
+    lis.node.create_subscription(JointState, "/moma/agent_0/observation",
+                                 lambda m: stamps.append(lis.graph.stamp_to_ns(m.header.stamp)), lis.graph.LOCKSTEP)
+    pub = lis.node.create_publisher(JointState, "/moma/agent_0/action", lis.graph.LOCKSTEP)
+    procs.start("sim", sim_cmd(episodes=0))
+    lis.wait_for(lambda: bool(stamps) and pub.get_subscription_count() > 0, 30, "the sim's first observation")
+    joints = ["bthigh", "bshin", "bfoot"]
+
+    def act(effort, names=joints, stamp=0):
+        m = JointState()
+        graph = lis.graph
+        graph.ns_to_stamp(stamp, m.header.stamp)
+        m.name, m.effort = list(names), [float(e) for e in effort]
+        pub.publish(m)
+
+    for effort, names in (([0.1, 0.2], joints), ([float("nan"), 0, 0], joints), ([float("inf"), 0, 0], joints),
+                          ([], []), ([0, 0, 0], ["fthigh", "fshin", "ffoot"])):
+        act(effort, names)
+    act([1e9, -1e9, 0.0], stamp=0)          # huge: accepted, clipped to [-1, 1] (validate_action)
+    act([0.0, 0.0, 0.0], stamp=123456789)    # a stamp the sim is not waiting for: stale
+    lis.wait_for(lambda: diag_of(lis, "moma_sim/agent_0").get("rejected_actions") == "5"
+                 and diag_of(lis, "moma_sim/agent_0").get("stale_actions") == "1", 30, "counted rejections")
+    for _ in range(10_000):  # a burst of 10k stale actions
+        act([0.0, 0.0, 0.0], stamp=1)
+    lis.wait_for(lambda: int(diag_of(lis, "moma_sim/agent_0").get("stale_actions", 0)) > 10, 30, "the flood counted")
+    assert procs.procs["sim"].poll() is None
+
+
+# --- 2. dead and restarted nodes ----------------------------------------------------------------
+def test_policy_nodes_serve_a_restarted_sim(ros, actor_and_bundle):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000))
+    lis.wait_for(lambda: len(lis.actions[1]) > 20, 60, "first sim stepping")
+    os.killpg(procs.procs["sim"].pid, signal.SIGKILL)
+    procs.procs["sim"].wait(timeout=5)
+    sim2 = procs.start("sim2", sim_cmd(episodes=1, max_episode_steps=60, seed=3))
+    assert sim2.wait(timeout=60) == 0  # a lockstep episode needs both agents' answers
+    assert "in 60 steps" in procs.log("sim2")
+    assert all(procs.procs[f"agent_{i}"].poll() is None for i in range(2))
+
+
+def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
+    _, path = actor_and_bundle
+    env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", "--bundle", str(path)],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines, victim = [], None
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and victim is None:
+            line = stack.stdout.readline()
+            lines.append(line)
+            if line.startswith("[stack] started agent_1 (pid "):
+                victim = int(line.split("pid ")[1].rstrip(")\n"))
+        assert victim, lines
+        assert "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in lines[0] and "ROS_DOMAIN_ID=" in lines[0]
+        time.sleep(2.0)  # let it run a moment (not a synchronisation: any time would do)
+        os.kill(victim, signal.SIGKILL)
+        rest, _ = stack.communicate(timeout=60)
+        assert stack.returncode == 11, rest
+        assert f"agent_1 (pid {victim}) exited with code -9" in rest
+    finally:
+        if stack.poll() is None:
+            os.killpg(stack.pid, signal.SIGKILL)
+            stack.wait()
+
+
+# --- 4. interrupted training --------------------------------------------------------------------
+TRAIN = ["--task", "Hopper-3x1", "--steps", "1500", "--max-episode-steps", "50", "--eval-every-episodes", "3",
+         "--eval-weights", "3", "--eval-episodes", "1", "--checkpoint-every", "100", "--learning-starts", "100",
+         "--batch-size", "32", "--hidden", "32", "32", "--seed", "4", "--no-progress"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, sig):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(BIN / "moma-train"), *TRAIN, "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "checkpoint" / "state.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(random.uniform(0.0, 2.0))  # a random point after the first checkpoint
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the signal landed")
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in err
+    done = run_cli("moma-train", *TRAIN, "--out", out, "--resume")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads((out / "metrics.json").read_text())
+    steps = [r["step"] for r in rows]
+    assert steps == sorted(set(steps)) and steps[-1] == 1500
+    assert [r["episode"] for r in rows][:-1] == list(range(3, 3 * len(rows) - 2, 3))
+    assert len((out / "metrics.csv").read_text().strip().splitlines()) == len(rows) + 1
+    assert not list(out.glob(".*.tmp")) and not list(out.glob("checkpoint*.tmp"))
