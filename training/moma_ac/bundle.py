@@ -18,7 +18,7 @@ from safetensors.torch import load as st_load, save as st_save
 
 from .errors import MomaError
 from .io import atomic_write_json, new_temp_dir, replace_dir
-from .networks import MultiHeadActor, agent_action, mlp_trunk
+from .networks import agent_action, mlp_trunk
 from .testbed import AgentSpec, TaskSpec
 
 FORMAT = "moma-policy-bundle"
@@ -42,15 +42,17 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def export(actor: MultiHeadActor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
+def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
            config: dict | None = None, metrics: dict | None = None, front: list | None = None) -> Path:
-    """Write a bundle atomically (temp dir + rename). Returns its path."""
+    """Write a bundle atomically (temp dir + rename). `actor`: anything with `agent_modules(i)` and
+    `hidden` (MultiHeadActor, IND's IndependentActors). Returns its path."""
     out = Path(out)
     tmp = new_temp_dir(out)
-    trunk = {f"trunk.{k}": v.detach().clone().contiguous() for k, v in actor.trunk.state_dict().items()}
     agents = []
     for i, a in enumerate(spec.agents):
-        head = {f"head.{k}": v.detach().clone().contiguous() for k, v in actor.heads[i].state_dict().items()}
+        trunk_i, head_i = actor.agent_modules(i)
+        trunk = {f"trunk.{k}": v.detach().clone().contiguous() for k, v in trunk_i.state_dict().items()}
+        head = {f"head.{k}": v.detach().clone().contiguous() for k, v in head_i.state_dict().items()}
         data = st_save({**trunk, **head}, metadata={"agent": str(i), "task_id": spec.task_id})
         fname = f"agent_{i}.safetensors"
         (tmp / fname).write_bytes(data)

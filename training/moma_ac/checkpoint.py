@@ -65,10 +65,11 @@ def load(path: Path, algo, buffer, torch_generator: torch.Generator) -> dict:
     return state
 
 
-def load_actor_weights(path: Path, actor: torch.nn.Module) -> dict:
-    """Just the actor and the run state (for export/eval of a run)."""
+def load_weights(path: Path, algo) -> dict:
+    """The networks (no optimiser or buffer) and the run state, for export/eval of a run."""
     if not (path / "model.safetensors").is_file():
         raise MomaError(f"no checkpoint in {str(path.parent)!r} (expected {path.name}/model.safetensors)")
     tensors = load_file(str(path / "model.safetensors"))
-    actor.load_state_dict({k[len("actor."):]: v for k, v in tensors.items() if k.startswith("actor.")})
+    for name, module in algo.modules().items():
+        module.load_state_dict({k[len(name) + 1:]: v for k, v in tensors.items() if k.startswith(name + ".")})
     return json.loads((path / "state.json").read_text())

@@ -47,6 +47,10 @@ class MultiHeadActor(nn.Module):
             out[:, i, : self.act_dims[i]] = torch.tanh(head(x[:, i]))
         return out
 
+    def agent_modules(self, i: int) -> tuple[nn.Module, nn.Linear]:
+        """(trunk, head) of agent i: what its bundle file holds."""
+        return self.trunk, self.heads[i]
+
     def forward_agent(self, obs_i: torch.Tensor, w: torch.Tensor, i: int) -> torch.Tensor:
         """Agent i alone: obs_i [B, obs_dim], w [B, d] -> [B, act_i]. What a bundle for agent i computes."""
         return agent_action(self.trunk, self.heads[i], obs_i, w)

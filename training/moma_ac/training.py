@@ -91,8 +91,12 @@ def write_metrics(run_dir: Path, rows: list[dict]) -> None:
 
 class Trainer:
     def __init__(self, run: RunConfig, algo_config=None, resume: bool = False,
-                 progress: bool = True, on_eval: Callable[[dict], None] | None = None):
+                 progress: bool = True, on_eval: Callable[[dict], None] | None = None,
+                 fixed_omega: np.ndarray | None = None):
+        """fixed_omega: train a scalar MA-TD3 on the reward omega.r (one member of the outer-loop
+        baseline); the networks then see a constant preference input [1]."""
         self.run, self.progress, self.on_eval = run, progress, on_eval
+        self.fixed_omega = None if fixed_omega is None else np.asarray(fixed_omega, dtype=np.float64)
         self.dir = ensure_writable_dir(run.out)
         self.ckpt_dir = self.dir / "checkpoint"
         if run.threads:
@@ -103,8 +107,9 @@ class Trainer:
         self.spec = self.env.spec
         self.algo_config = algo_config or make_config(run.algo)
         self.rng, self.tgen = seed_everything(run.seed)
-        self.algo = make_algo(run.algo, self.spec, self.algo_config, generator=self.tgen)
-        s = self.spec
+        learner_spec = self.spec if self.fixed_omega is None else dataclasses.replace(self.spec, objectives=("utility",))
+        self.algo = make_algo(run.algo, learner_spec, self.algo_config, generator=self.tgen)
+        s = learner_spec
         self.buffer = ReplayBuffer(min(self.algo_config.buffer_size, run.steps), s.n_agents, s.obs_dim, s.act_dim,
                                    s.n_objectives)
         self.pool = EnvPool(run.task, run.max_episode_steps)
@@ -137,9 +142,17 @@ class Trainer:
         checkpoint.save(self.ckpt_dir, self.algo, self.buffer, st, self.tgen)
         self.state["last_ckpt_step"] = self.state["step"]
 
+    def policy(self):
+        policy = actor_policy(self.algo.actor)
+        if self.fixed_omega is None:
+            return policy
+        return lambda obs, w: policy(obs, np.ones((obs.shape[0], 1), dtype=np.float32))
+
     def evaluate(self) -> dict:
-        cs = evaluate(actor_policy(self.algo.actor), self.run.task, self.run.eval_weights, self.run.eval_episodes,
-                      seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps)
+        n_weights = self.run.eval_weights if self.fixed_omega is None else 1  # a fixed-omega member: one point
+        cs = evaluate(self.policy(), self.run.task, n_weights, self.run.eval_episodes,
+                      seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps,
+                      n_objectives=self.spec.n_objectives)
         row = {"step": self.state["step"], "episode": self.state["episode"], **cs.metrics(),
                "wall_s": round(self.state["wall_s"], 1), "front": cs.front.tolist(), "returns": cs.returns.tolist()}
         self.state["rows"].append(row)
@@ -151,7 +164,10 @@ class Trainer:
     def run_episode(self) -> np.ndarray:
         """One training episode with one omega. Returns its undiscounted vector return."""
         cfg, st = self.algo_config, self.state
-        w = sample_simplex(self.rng, self.spec.n_objectives)
+        if self.fixed_omega is None:
+            w = sample_simplex(self.rng, self.spec.n_objectives)
+        else:
+            w = np.ones(1, dtype=np.float32)
         w_t = torch.from_numpy(w).unsqueeze(0)
         obs = self.env.reset_arrays(seed=int(self.rng.integers(2**31))).astype(np.float32)
         ret = np.zeros(self.spec.n_objectives)
@@ -163,7 +179,8 @@ class Trainer:
                 action = self.algo.act(torch.from_numpy(obs).unsqueeze(0), w_t, cfg.exploration_noise)[0].numpy()
             next_obs, reward, term, trunc = self.env.step_arrays(action)
             next_obs = next_obs.astype(np.float32)
-            self.buffer.add(obs, action, reward, next_obs, term, w)
+            stored = reward if self.fixed_omega is None else [self.fixed_omega @ reward]
+            self.buffer.add(obs, action, stored, next_obs, term, w)
             ret += reward
             obs = next_obs
             st["step"] += 1

@@ -4,15 +4,20 @@ from __future__ import annotations
 import dataclasses
 
 from ..errors import MomaError
+from .ind_td3 import INDMOTD3
 from .moma_ddpg import DDPGConfig, MOMADDPG
 from .moma_td3 import MOMATD3, TD3Config
 
-ALGOS = {"moma-td3": (MOMATD3, TD3Config), "moma-ddpg": (MOMADDPG, DDPGConfig)}
+# outer-td3 (a grid of fixed-omega MA-TD3s) is a training procedure over moma-td3: see moma_ac.outer_loop
+ALGOS = {"moma-td3": (MOMATD3, TD3Config), "moma-ddpg": (MOMADDPG, DDPGConfig), "ind-td3": (INDMOTD3, TD3Config)}
+OUTER_LOOP = "outer-td3"
 
 
 def check_algo(name: str):
+    if name == OUTER_LOOP:
+        return ALGOS["moma-td3"]
     if name not in ALGOS:
-        raise MomaError(f"unknown algorithm {name!r}; valid: {', '.join(ALGOS)}")
+        raise MomaError(f"unknown algorithm {name!r}; valid: {', '.join([*ALGOS, OUTER_LOOP])}")
     return ALGOS[name]
 
 

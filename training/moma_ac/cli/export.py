@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .. import bundle, checkpoint, testbed
 from ..errors import MomaError
-from ..networks import MultiHeadActor
+from ..algos import make_algo, make_config
 
 
 def load_run_actor(run_dir: Path):
@@ -17,9 +17,11 @@ def load_run_actor(run_dir: Path):
         raise MomaError(f"{str(run_dir)!r} is not a run directory (no config.json)")
     cfg = json.loads(cfg_path.read_text())
     spec = testbed.task_spec(cfg["run"]["task"])
-    actor = MultiHeadActor(spec.obs_dim, spec.act_dims, spec.n_objectives, tuple(cfg["algo_config"]["hidden"]))
-    state = checkpoint.load_actor_weights(run_dir / "checkpoint", actor)
-    return actor, spec, cfg, state
+    algo_name = cfg["run"]["algo"]
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["algo_config"].items()}
+    algo = make_algo(algo_name, spec, make_config(algo_name, **overrides))
+    state = checkpoint.load_weights(run_dir / "checkpoint", algo)
+    return algo.actor, spec, cfg, state
 
 
 def main(argv=None) -> int:

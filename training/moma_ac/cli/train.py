@@ -1,10 +1,11 @@
-"""moma-train: train MOMA-TD3 / MOMA-DDPG on a MOMA-MuJoCo task."""
+"""moma-train: train MOMA-TD3 / MOMA-DDPG (or the IND MO-TD3 / outer-loop MA-TD3 baselines) on a MOMA-MuJoCo task."""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 
-from ..algos import ALGOS, check_algo, make_config
+from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
+from ..outer_loop import train_outer_loop
 from ..training import RunConfig, Trainer
 from .common import add_dataclass_flags, run_cli
 
@@ -14,6 +15,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_dataclass_flags(p, RunConfig)
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--grid-size", type=int, default=5, help="outer-td3: number of fixed omegas (budget split)")
     hp = p.add_argument_group("algorithm hyperparameters (defaults: TD3 canon; DDPG: 1 critic, policy_frequency 1)")
     add_dataclass_flags(hp, ALGOS["moma-td3"][1], defaults_none=True)
     return p
@@ -27,8 +29,11 @@ def main(argv=None) -> int:
     algo_fields = {f.name for f in dataclasses.fields(algo_cls)}
     overrides = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items()
                  if k in algo_fields and v is not None}
-    trainer = Trainer(run, make_config(run.algo, **overrides), resume=args.resume, progress=not args.no_progress)
-    row = trainer.train()
+    config = make_config("moma-td3" if run.algo == OUTER_LOOP else run.algo, **overrides)
+    if run.algo == OUTER_LOOP:
+        row = train_outer_loop(run, config, args.grid_size, resume=args.resume, progress=not args.no_progress)
+    else:
+        row = Trainer(run, config, resume=args.resume, progress=not args.no_progress).train()
     if row:
         print(f"final step={row['step']} EUM={row['eum']:.2f} HV={row['hv']:.4g} "
               f"cardinality={row['cardinality']} sparsity={row['sparsity']:.4g}  ({run.out})")

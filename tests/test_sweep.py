@@ -1,0 +1,97 @@
+"""Baseline drivers, statistics, and a real Ray sweep (killed mid-way, resumed) with its report."""
+import csv
+import json
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from conftest import BIN, run_cli
+from moma_ac.algos import make_config
+from moma_ac.outer_loop import budgets, train_outer_loop
+from moma_ac.report import welch
+from moma_ac.training import RunConfig
+
+
+def test_welch_equals_scipy_and_hand_dof():
+    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 8.0, 10.0]
+    res = welch(a, b)
+    ref = stats.ttest_ind(a, b, equal_var=False)
+    assert res["t"] == pytest.approx(ref.statistic) and res["p"] == pytest.approx(ref.pvalue)
+    va, vb = np.var(a, ddof=1) / 4, np.var(b, ddof=1) / 5  # 1.6667/4, 10/5
+    assert res["df"] == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 4))
+
+
+def test_outer_loop_splits_budget_and_covers_with_grid_policies(tmp_path):
+    assert budgets(10, 3) == [4, 3, 3] and sum(budgets(500_000, 5)) == 500_000
+    run = RunConfig(task="Hopper-3x1", steps=301, out=str(tmp_path / "outer"), eval_episodes=2, max_episode_steps=40)
+    row = train_outer_loop(run, make_config("moma-td3", learning_starts=50, batch_size=16, hidden=(16,)),
+                           grid_size=3, progress=False)
+    members = [json.loads((tmp_path / "outer" / f"omega_{k}" / "metrics.json").read_text())[-1] for k in range(3)]
+    assert [m["step"] for m in members] == [101, 100, 100]
+    assert len(row["returns"]) == 3 and row["step"] == 301
+    assert set(map(tuple, row["front"])) <= set(map(tuple, row["returns"]))
+    assert json.loads((tmp_path / "outer" / "config.json").read_text())["grid"] == [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
+
+
+SWEEP = ["--tasks", "HalfCheetah-2x3,HalfCheetah-6x1", "--algos", "moma-td3,ind-td3", "--seeds", "2", "--steps", "300",
+         "--eval-every-episodes", "2", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "50",
+         "--learning-starts", "100", "--batch-size", "16", "--hidden", "16", "--cpus", "2", "--no-progress"]
+
+
+def kill_session(sid: int) -> None:
+    """SIGKILL every process of the sweep's session (driver, Ray head, workers) and wait until they are gone."""
+    def members():
+        out = subprocess.run(["ps", "-eo", "pid=,sid=,stat="], capture_output=True, text=True).stdout.split("\n")
+        return [int(p) for p, s, st in (l.split() for l in out if l.strip()) if int(s) == sid and not st.startswith("Z")]
+    deadline = time.monotonic() + 30
+    while (pids := members()) and time.monotonic() < deadline:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.2)
+    assert not members()
+
+
+def test_ray_sweep_resumes_after_kill_and_reports(tmp_path):
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([str(BIN / "moma-sweep"), *SWEEP, "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not list(out.glob("*/*/seed_*/done.json")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+    finally:
+        kill_session(proc.pid)
+        proc.wait(timeout=10)
+    finished = {p: p.stat().st_mtime_ns for p in out.glob("*/*/seed_*/done.json")}
+    assert 1 <= len(finished) < 8, "the sweep was not interrupted mid-way"
+    done = run_cli("moma-sweep", *SWEEP, "--out", out, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    results = {p: json.loads(p.read_text()) for p in out.glob("*/*/seed_*/done.json")}
+    assert len(results) == 8
+    assert all(p.stat().st_mtime_ns == m for p, m in finished.items())  # finished runs were skipped
+    rep = run_cli("moma-report", out)
+    assert rep.returncode == 0, rep.stderr
+    with open(out / "report" / "summary.csv") as f:
+        summary = list(csv.DictReader(f))
+    assert {(r["task"], r["algo"]) for r in summary} == {(t, a) for t in ("HalfCheetah-2x3", "HalfCheetah-6x1")
+                                                           for a in ("moma-td3", "ind-td3")}
+    for r in summary:
+        eums = [v["eum"] for v in results.values() if v["task"] == r["task"] and v["algo"] == r["algo"]]
+        assert int(r["seeds"]) == 2 and float(r["eum_mean"]) == pytest.approx(np.mean(eums))
+    with open(out / "report" / "welch.csv") as f:
+        tests = list(csv.DictReader(f))
+    assert sum(t["comparison"] == "method" for t in tests) == 2 * 4  # 2 tasks x (td3 vs ind) x 4 metrics
+    assert sum(t["comparison"] == "agents" for t in tests) == 2 * 4  # 2x3 vs 6x1, per method, 4 metrics
+    md = (out / "report" / "report.md").read_text()
+    assert "| HalfCheetah-6x1 | ind-td3 | 2 | 300 |" in md and "| agents | HalfCheetah-2x3 vs HalfCheetah-6x1 |" in md
+    for png in ("curves_HalfCheetah-2x3.png", "fronts_HalfCheetah-6x1.png"):
+        data = (out / "report" / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000

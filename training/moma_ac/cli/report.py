@@ -1,0 +1,26 @@
+"""moma-report SWEEP_DIR: Markdown/CSV tables (mean (std), Welch t-tests), learning curves, fronts."""
+from __future__ import annotations
+
+import argparse
+
+from ..report import write_report
+from .common import run_cli
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-report", description=__doc__)
+    p.add_argument("sweep_dir")
+    p.add_argument("--out", default=None, help="default: SWEEP_DIR/report")
+    a = p.parse_args(argv)
+    rep = write_report(a.sweep_dir, a.out)
+    print((rep["dir"] / "report.md").read_text())
+    print(f"written: {rep['dir']}/report.md, summary.csv, welch.csv and {len(rep['pngs'])} PNGs")
+    return 0
+
+
+def cli() -> None:
+    run_cli("moma-report", main)
+
+
+if __name__ == "__main__":
+    cli()

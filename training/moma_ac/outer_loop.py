@@ -1,0 +1,46 @@
+"""Outer-loop MA-TD3 baseline: a grid of fixed omegas, one scalar MA-TD3 (reward omega.r, centralised
+critic) per omega, the step budget split across the grid. Its coverage set is the grid policies'
+mean vector returns, under the same evaluation protocol and metrics as the other methods."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .algos import make_config
+from .io import atomic_write_json, ensure_writable_dir
+from .preferences import equally_spaced
+from .testbed import check_task_id
+from .training import RunConfig, Trainer, write_metrics
+
+
+def budgets(total_steps: int, grid_size: int) -> list[int]:
+    """Split the step budget over the grid; the remainder goes to the first members."""
+    base, extra = divmod(total_steps, grid_size)
+    return [base + (1 if k < extra else 0) for k in range(grid_size)]
+
+
+def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resume: bool = False,
+                     progress: bool = True) -> dict:
+    out = ensure_writable_dir(run.out)
+    d = len(check_task_id(run.task).objectives)
+    grid = equally_spaced(grid_size, d)
+    algo_config = algo_config or make_config("moma-td3")
+    atomic_write_json(out / "config.json", {"run": dataclasses.asdict(run), "algo_config": algo_config.to_dict(),
+                                            "grid": grid.tolist()})
+    points, rows, spent = [], [], 0
+    for k, (w, steps) in enumerate(zip(grid, budgets(run.steps, grid_size))):
+        sub = dataclasses.replace(run, algo="moma-td3", steps=steps, out=str(Path(run.out) / f"omega_{k}"),
+                                  seed=run.seed * 1000 + k, eval_every_episodes=10 ** 9)
+        member_done = (Path(sub.out) / "checkpoint").exists()
+        trainer = Trainer(sub, algo_config, resume=resume and member_done, progress=progress, fixed_omega=w)
+        row = trainer.train()
+        spent += steps
+        points.append(row["returns"][0])
+        front = metrics.pareto_front(np.array(points))
+        rows.append({"step": spent, "episode": k + 1, **metrics.all_metrics(front), "wall_s": 0.0,
+                     "front": front.tolist(), "returns": points.copy(), "grid": grid[: k + 1].tolist()})
+        write_metrics(out, rows)
+    return rows[-1]

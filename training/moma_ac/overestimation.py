@@ -1,0 +1,63 @@
+"""Utility-overestimation study: how far the critic's omega-scalarised estimate is above the realised
+discounted utility. For a sampled omega and timestep t of a deterministic rollout:
+    error = min_c w.Q_c(o_t, pi(o_t, w), w) - sum_{k >= t} gamma^(k - t) w.r_k
+(the min over twins for TD3, the single critic for DDPG). Reported as mean, std and the one-sided
+t-test p-value for mean > 0, as in the paper."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .networks import VectorCritics
+from .preferences import sample_simplex
+from .testbed import make
+
+
+def discounted_from(utilities: np.ndarray, t: int, gamma: float) -> float:
+    """sum_{k >= t} gamma^(k - t) u_k."""
+    tail = np.asarray(utilities[t:], dtype=np.float64)
+    return float((gamma ** np.arange(len(tail)) * tail).sum())
+
+
+def summarise(errors) -> dict[str, float]:
+    from scipy import stats
+
+    e = np.asarray(errors, dtype=np.float64)
+    res = stats.ttest_1samp(e, 0.0, alternative="greater")
+    return {"mean": float(e.mean()), "std": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
+            "p_value": float(res.pvalue), "n": int(len(e))}
+
+
+@torch.no_grad()
+def scalarised_estimate(critics: VectorCritics, obs: np.ndarray, actions: np.ndarray, w: np.ndarray) -> float:
+    """min over critics of w.Q_c(o, a, w) for one joint observation [n, o] and action [n, a]."""
+    o, a = torch.from_numpy(obs[None].astype(np.float32)), torch.from_numpy(actions[None].astype(np.float32))
+    wt = torch.from_numpy(w[None].astype(np.float32))
+    q = critics(VectorCritics.inputs(o, a, wt))  # [C, 1, d]
+    return float((q[:, 0] * wt).sum(-1).min())
+
+
+@torch.no_grad()
+def study(actor, critics, task_id: str, n_samples: int = 100, gamma: float = 0.99, seed: int = 0,
+          max_episode_steps: int = 1000) -> dict:
+    rng = np.random.default_rng(seed)
+    env = make(task_id, max_episode_steps=max_episode_steps)
+    d = env.spec.n_objectives
+    errors = []
+    for k in range(n_samples):
+        w = sample_simplex(rng, d).astype(np.float64)
+        obs = env.reset_arrays(seed=seed + k).astype(np.float32)
+        observations, actions, utilities = [], [], []
+        done = False
+        while not done:  # the whole deterministic episode, then a uniformly drawn step of it
+            a = actor(torch.from_numpy(obs[None]), torch.from_numpy(w[None].astype(np.float32)))[0].numpy()
+            observations.append(obs)
+            actions.append(a)
+            obs, r, term, trunc = env.step_arrays(a)
+            obs = obs.astype(np.float32)
+            utilities.append(float(w @ r))
+            done = term or trunc
+        t = int(rng.integers(len(utilities)))
+        # a truncated episode's tail is cut at the time limit, as in the paper's protocol
+        errors.append(scalarised_estimate(critics, observations[t], actions[t], w) - discounted_from(utilities, t, gamma))
+    return {**summarise(errors), "errors": errors}

@@ -1,0 +1,91 @@
+"""Multi-seed sweeps on Ray: every (task, algo, seed) is one Ray task with 1 CPU, on a local Ray started
+here or on an existing cluster (`address`). One directory per run: ROOT/<task>/<algo>/seed_<k>. A finished
+run has done.json and is skipped; an interrupted one resumes from its checkpoint."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .algos import OUTER_LOOP, make_config
+from .io import atomic_write_json
+
+
+@dataclass(frozen=True)
+class Job:
+    task: str
+    algo: str
+    seed: int
+    steps: int
+    out: str
+    run_options: dict = field(default_factory=dict)  # RunConfig fields (eval settings, episode length)
+    algo_options: dict = field(default_factory=dict)  # hyperparameter overrides
+    grid_size: int = 5
+
+
+def job_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
+    return Path(root) / task / algo / f"seed_{seed}"
+
+
+def run_job(job: Job) -> dict:
+    """Train one run to completion (or resume it) and return its final metrics. Runs in a Ray worker."""
+    import torch
+
+    from .outer_loop import train_outer_loop
+    from .training import RunConfig, Trainer
+
+    torch.set_num_threads(1)  # one CPU per Ray task
+    done = Path(job.out) / "done.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    run = RunConfig(task=job.task, algo=job.algo, steps=job.steps, seed=job.seed, out=job.out, threads=1,
+                    **job.run_options)
+    algo_name = "moma-td3" if job.algo == OUTER_LOOP else job.algo
+    config = make_config(algo_name, **job.algo_options)
+    if job.algo == OUTER_LOOP:
+        row = train_outer_loop(run, config, job.grid_size, resume=True, progress=False)
+    else:
+        row = Trainer(run, config, resume=(Path(job.out) / "checkpoint").exists(), progress=False).train()
+    summary = {"task": job.task, "algo": job.algo, "seed": job.seed, "steps": job.steps,
+               **{k: row[k] for k in ("eum", "hv", "cardinality", "sparsity")}}
+    atomic_write_json(done, summary)
+    return summary
+
+
+def jobs_for(root, tasks, algos, seeds: int, steps: int, **kw) -> list[Job]:
+    return [Job(t, a, s, steps, str(job_dir(root, t, a, s)), **kw) for t in tasks for a in algos for s in range(seeds)]
+
+
+def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:
+    """Run `jobs` as Ray tasks; finished runs are read back without Ray work."""
+    import ray
+    from tqdm import tqdm
+
+    results = {j.out: json.loads((Path(j.out) / "done.json").read_text()) for j in jobs
+               if (Path(j.out) / "done.json").is_file()}
+    todo = [j for j in jobs if j.out not in results]
+    if todo:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        try:
+            remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+            futures = {remote.remote(j): j for j in todo}
+            bar = tqdm(total=len(jobs), initial=len(results), disable=not progress, unit="run")
+            while futures:
+                ready, _ = ray.wait(list(futures), num_returns=1)
+                for f in ready:
+                    j = futures.pop(f)
+                    results[j.out] = ray.get(f)
+                    bar.set_postfix_str(f"{j.task} {j.algo} seed {j.seed}: EUM {results[j.out]['eum']:.0f}")
+                    bar.update(1)
+            bar.close()
+        finally:
+            ray.shutdown()
+    return [results[j.out] for j in jobs]
+
+
+def describe(jobs: list[Job]) -> dict:
+    return {"jobs": [dataclasses.asdict(j) for j in jobs]}
