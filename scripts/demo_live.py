@@ -1,46 +1,54 @@
-"""Demo: run the ROS stack on a bundle (lockstep), switch omega at runtime through the preference topic,
-print each episode's vector return. Usage: python scripts/demo_live.py BUNDLE TASK EPISODES_PER_OMEGA STEPS"""
+"""Demo: the ROS stack on a bundle (lockstep, one process per agent), omega switched at runtime through
+the preference topic; prints each episode's vector return and plots the live episodes on the bundle's
+offline Pareto front.  python scripts/demo_live.py BUNDLE EPISODES_PER_OMEGA STEPS PNG"""
 import json
 import os
 import subprocess
 import sys
-import threading
-import time
 
+import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float32MultiArray, String
 
+from moma_ac import bundle as bundles
+from moma_ac.plotting import plot_front
 from moma_common import graph
 
-bundle, task, per_omega, steps = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+path, per_omega, steps, png = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+manifest = bundles.read_manifest(path)
 omegas = [(0.9, 0.1), (0.1, 0.9)]
 env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "42"), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", task, "--bundle", bundle,
-                          "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
+stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", manifest["task_id"],
+                          "--bundle", path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
                           "--preference", *map(str, omegas[0])], env=env, stdout=subprocess.DEVNULL)
 rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
 node = rclpy.create_node("moma_demo")
 pref = node.create_publisher(Float32MultiArray, graph.preference_topic("/moma"), graph.LATCHED)
-episodes = []
-node.create_subscription(String, graph.topic("/moma", "episode"), lambda m: episodes.append(json.loads(m.data)), graph.LOCKSTEP)
+inbox, live, labels = [], [], []
+node.create_subscription(String, graph.topic("/moma", "episode"), lambda m: inbox.append(json.loads(m.data)), graph.LOCKSTEP)
 ex = SingleThreadedExecutor()
 ex.add_node(node)
-switched = False
 try:
-    while stack.poll() is None or len(episodes) < per_omega * len(omegas):
+    while len(live) < per_omega * len(omegas) and (stack.poll() is None or inbox):
         ex.spin_once(timeout_sec=0.1)
-        while episodes:
-            e = episodes.pop(0)
-            print(f"episode {e['episode']}: omega {e['preference'] or list(omegas[0])}  return {[round(x, 1) for x in e['return']]}", flush=True)
-            if e["episode"] == per_omega - 1 and not switched:
+        while inbox:
+            e = inbox.pop(0)
+            omega = e["preference"] or list(omegas[0])
+            live.append(e["return"])
+            labels.append(f"omega=({omega[0]:.1f},{omega[1]:.1f})")
+            print(f"episode {e['episode']}: omega {omega}  return {[round(x, 1) for x in e['return']]}"
+                  f"  ({manifest['objectives'][0]}, {manifest['objectives'][1]})", flush=True)
+            if len(live) == per_omega:
                 pref.publish(Float32MultiArray(data=list(omegas[1])))
                 print(f"--> published omega {omegas[1]} on {graph.preference_topic('/moma')}", flush=True)
-                switched = True
-        if stack.poll() is not None and not episodes:
-            break
 finally:
-    stack.wait(timeout=30)
+    stack.wait(timeout=60)
     node.destroy_node()
     rclpy.try_shutdown()
+front = np.array(manifest.get("front") or live)
+scale = 1000 / steps  # offline returns are over 1000-step episodes; scale the live ones for the plot
+plot_front(front, front, manifest["objectives"], png, title=f"{manifest['task_id']}: live ROS episodes (x{scale:g}) on the offline front",
+           live=np.array(live) * scale, live_labels=labels)
+print(f"plot: {png}")
 sys.exit(stack.returncode)

@@ -23,8 +23,13 @@ def main(argv=None) -> int:
     p.add_argument("--batch-size", type=int, default=0, help="episodes stepped together (0 = all)")
     p.add_argument("--png", default=None, help="Pareto-front plot (default: TARGET/front.png)")
     p.add_argument("--json", default=None, help="write metrics and front as JSON here")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default); results are bit-stable "
+                   "for a fixed thread count")
     args = p.parse_args(argv)
     target = Path(args.target)
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
     if (target / bundle.MANIFEST).is_file():
         agents = bundle.load_team(target)
         m = agents[0].manifest

@@ -1,0 +1,53 @@
+"""The bundles shipped in bundles/: moma-eval reproduces the metrics recorded next to them, and the
+deployed ROS stack shows the speed/energy trade-off when omega changes."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, run_cli
+from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+
+SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json").is_file())
+
+
+def test_the_halfcheetah_bundle_is_shipped():
+    assert REPO / "bundles" / "HalfCheetah-2x3" in SHIPPED
+
+
+@pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
+def test_moma_eval_reproduces_recorded_metrics(bundle, tmp_path):
+    recorded = json.loads((bundle / "metrics.json").read_text())
+    out = run_cli("moma-eval", bundle, "--threads", "1", "--json", tmp_path / "m.json", "--png", tmp_path / "f.png",
+                  timeout=900)
+    assert out.returncode == 0, out.stderr
+    got = json.loads((tmp_path / "m.json").read_text())
+    for k in ("eum", "hv", "cardinality", "sparsity"):
+        assert got[k] == pytest.approx(recorded[k], rel=1e-9), k
+
+
+def test_ros_stack_on_shipped_bundle_moves_the_trade_off(tmp_path):
+    bundle = REPO / "bundles" / "HalfCheetah-2x3"
+    dom = fresh_domain_id()
+    procs, lis = Processes(dom, tmp_path), Listener(dom, n_agents=2)
+    try:
+        returns = {}
+        for omega in ((1.0, 0.0), (0.0, 1.0)):
+            for i in range(2):
+                procs.start(f"agent_{i}_{omega[0]}", policy_cmd(bundle, i, initial_preference=list(omega)))
+            sim = procs.start(f"sim_{omega[0]}", sim_cmd(episodes=2, max_episode_steps=300, seed=1))
+            n = len(lis.episodes)
+            lis.wait_for(lambda: len(lis.episodes) == n + 2, 120, f"2 episodes with omega {omega}")
+            assert sim.wait(timeout=30) == 0
+            for i in range(2):
+                proc = procs.procs[f"agent_{i}_{omega[0]}"]
+                proc.send_signal(2)
+                proc.wait(timeout=20)
+            returns[omega] = np.mean([e["return"] for e in lis.episodes[n:]], axis=0)
+        speed, energy = returns[(1.0, 0.0)], returns[(0.0, 1.0)]
+        assert speed[0] > energy[0]  # faster forward with omega (1, 0)
+        assert energy[1] > speed[1]  # lower control cost (less negative) with omega (0, 1)
+    finally:
+        lis.close()
+        procs.close()
