@@ -7,6 +7,7 @@ from pathlib import Path
 
 from .. import bundle, checkpoint, testbed
 from ..errors import MomaError
+from ..io import atomic_write_json
 from ..algos import make_algo, make_config
 
 
@@ -28,6 +29,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-export", description=__doc__)
     p.add_argument("run", help="run directory written by moma-train")
     p.add_argument("--out", required=True, help="bundle directory to write (replaced atomically)")
+    p.add_argument("--evaluate", action="store_true",
+                   help="evaluate the exported weights (100 omegas x 5 episodes, 1 thread) and record those metrics, "
+                        "metrics.json and front.png in the bundle (default: the run's last evaluation)")
     args = p.parse_args(argv)
     actor, spec, cfg, state = load_run_actor(Path(args.run))
     last = state["rows"][-1] if state.get("rows") else {}
@@ -37,9 +41,24 @@ def main(argv=None) -> int:
                        eval_episodes=cfg["run"]["eval_episodes"])
     from ..io import ensure_writable_dir
     ensure_writable_dir(Path(args.out).resolve().parent)
+    front = last.get("front", [])
+    if args.evaluate:
+        import torch
+
+        from ..evaluation import EVAL_SEED, evaluate
+        from ..plotting import plot_front
+        from ..training import actor_policy
+        torch.set_num_threads(1)  # what `moma-eval --threads 1` reproduces bit for bit
+        cs = evaluate(actor_policy(actor), spec.task_id, 100, 5, seed=EVAL_SEED)
+        metrics = {**cs.metrics(), "step": state["step"], "eval_weights": 100, "eval_episodes": 5, "eval_threads": 1}
+        front = cs.front.tolist()
     out = bundle.export(actor, spec, args.out, algorithm=cfg["run"]["algo"], steps=state["step"],
-                        seed=cfg["run"]["seed"], config=cfg["algo_config"], metrics=metrics,
-                        front=last.get("front", []))
+                        seed=cfg["run"]["seed"], config=cfg["algo_config"], metrics=metrics, front=front)
+    if args.evaluate:
+        atomic_write_json(out / "metrics.json", {**metrics, "task_id": spec.task_id, "front": front,
+                                                 "returns": cs.returns.tolist()})
+        plot_front(cs.returns, cs.front, spec.objectives, out / "front.png", title=f"{spec.task_id} {out.name}")
+        print(f"evaluated: EUM={metrics['eum']:.2f} HV={metrics['hv']:.4g} cardinality={metrics['cardinality']}")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
     return 0
 
