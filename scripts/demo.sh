@@ -1,16 +1,10 @@
 #!/usr/bin/env bash
-# Set everything up, then: a short MOMA-TD3 training run, its evaluation and bundle export, then the ROS
-# stack on that bundle with omega switched live.
+# Set everything up, then run the ROS stack (one sim process + one policy process per limb group, lockstep)
+# on the shipped HalfCheetah-2x3 bundle, switch omega (0.9, 0.1) -> (0.1, 0.9) at runtime through the
+# preference topic, print each episode's vector return and plot the live episodes on the offline front.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 . .venv/bin/activate
-RUN=runs/demo-halfcheetah-2x3
-rm -rf "$RUN" "$RUN-bundle"
-moma-train --task HalfCheetah-2x3 --algo moma-td3 --steps 15000 --learning-starts 3000 \
-  --max-episode-steps 250 --eval-every-episodes 20 --eval-weights 11 --eval-episodes 2 --seed 0 --out "$RUN"
-moma-eval "$RUN" --weights 21 --episodes 2
-moma-export "$RUN" --out "$RUN-bundle"
-# The ROS stack on that bundle: one sim process + one policy process per agent (lockstep), omega changed
-# at runtime through the preference topic; each episode's vector return is printed.
-python scripts/demo_live.py "$RUN-bundle" HalfCheetah-2x3 2 300
+mkdir -p runs/demo
+python scripts/demo_live.py bundles/HalfCheetah-2x3 2 1000 runs/demo/live_front.png

@@ -47,8 +47,12 @@ finally:
     node.destroy_node()
     rclpy.try_shutdown()
 front = np.array(manifest.get("front") or live)
+offline = front
+metrics_file = os.path.join(path, "metrics.json")
+if os.path.isfile(metrics_file):  # the bundle's own evaluation: every omega's mean return
+    offline = np.array(json.load(open(metrics_file))["returns"])
 scale = 1000 / steps  # offline returns are over 1000-step episodes; scale the live ones for the plot
-plot_front(front, front, manifest["objectives"], png, title=f"{manifest['task_id']}: live ROS episodes (x{scale:g}) on the offline front",
+plot_front(offline, front, manifest["objectives"], png, title=f"{manifest['task_id']}: live ROS episodes (x{scale:g}) on the offline front",
            live=np.array(live) * scale, live_labels=labels)
 print(f"plot: {png}")
 sys.exit(stack.returncode)
