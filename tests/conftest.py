@@ -39,3 +39,28 @@ def random_batch(n, o, a, d, B=32, seed=0):
     return {"obs": torch.randn(B, n, o, generator=g), "next_obs": torch.randn(B, n, o, generator=g),
             "actions": torch.rand(B, n, a, generator=g) * 2 - 1, "reward": torch.randn(B, d, generator=g),
             "terminated": (torch.rand(B, generator=g) < 0.2).float(), "w": w}
+
+
+def _ros_graph(tmp_path, n_agents):
+    from ros_graph import Listener, Processes, fresh_domain_id
+    dom = fresh_domain_id()
+    procs = Processes(dom, tmp_path)
+    listener = Listener(dom, n_agents=n_agents)
+    return procs, listener
+
+
+@pytest.fixture
+def ros(tmp_path):
+    """(processes, listener) on a fresh ROS_DOMAIN_ID for a 2-agent task; every process reaped after."""
+    procs, listener = _ros_graph(tmp_path, 2)
+    yield procs, listener
+    listener.close()
+    procs.close()
+
+
+@pytest.fixture
+def ros3(tmp_path):
+    procs, listener = _ros_graph(tmp_path, 3)
+    yield procs, listener
+    listener.close()
+    procs.close()

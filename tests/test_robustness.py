@@ -9,17 +9,9 @@ import time
 import pytest
 
 from conftest import BIN, run_cli
-from ros_graph import PY, Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+from ros_graph import PY, fresh_domain_id, policy_cmd, sim_cmd
 
 
-@pytest.fixture
-def ros(tmp_path):
-    dom = fresh_domain_id()
-    procs = Processes(dom, tmp_path)
-    listener = Listener(dom, n_agents=2)
-    yield procs, listener
-    listener.close()
-    procs.close()
 
 
 def diag_of(lis, name):
@@ -49,7 +41,7 @@ def test_policy_node_refuses_a_bundle_for_another_task(actor_and_bundle):
 # --- 1. topics ----------------------------------------------------------------------------------
 def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):
     from sensor_msgs.msg import JointState
-    from moma_ac import bundle, testbed
+    from moma_ac import testbed
     from moma_ac.joint_state import observation_fields
     procs, lis = ros
     _, path = actor_and_bundle

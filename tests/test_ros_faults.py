@@ -5,17 +5,9 @@ import time
 
 import pytest
 
-from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+from ros_graph import policy_cmd, sim_cmd
 
 
-@pytest.fixture
-def ros3(tmp_path):
-    dom = fresh_domain_id()
-    procs = Processes(dom, tmp_path)
-    listener = Listener(dom, n_agents=3)
-    yield procs, listener
-    listener.close()
-    procs.close()
 
 
 @pytest.fixture

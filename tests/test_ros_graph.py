@@ -5,19 +5,11 @@ import numpy as np
 import pytest
 import torch
 
-from ros_graph import REPO, Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
+from ros_graph import REPO, policy_cmd, sim_cmd
 
 TASK = "HalfCheetah-2x3"
 
 
-@pytest.fixture
-def ros(tmp_path):
-    dom = fresh_domain_id()
-    procs = Processes(dom, tmp_path)
-    listener = Listener(dom, n_agents=2)
-    yield procs, listener
-    listener.close()
-    procs.close()
 
 
 @pytest.fixture

@@ -1,7 +1,6 @@
 """The bundles shipped in bundles/: moma-eval reproduces the metrics recorded next to them, and the
 deployed ROS stack shows the speed/energy trade-off when omega changes."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -6,7 +6,7 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
-from .moma_td3 import MOMATD3, TD3Config
+from .moma_td3 import MOMATD3, TD3Config, explore
 
 
 class IndependentActors(nn.Module):
@@ -70,12 +70,8 @@ class INDMOTD3:
             out.update({f"agent{i}/{k}": v for k, v in learner.update(self.local_batch(b, i)).items()})
         return out
 
-    @torch.no_grad()
     def act(self, obs, w, noise_std: float = 0.0) -> torch.Tensor:
-        a = self.actor(obs, w)
-        if noise_std > 0:
-            a = (a + torch.randn(a.shape, generator=self.generator) * noise_std * self.action_mask).clamp(-1, 1)
-        return a
+        return explore(self.actor, obs, w, noise_std, self.action_mask, self.generator)
 
     def modules(self) -> dict[str, torch.nn.Module]:
         return {f"agent{i}_{k}": m for i, l in enumerate(self.learners) for k, m in l.modules().items()}

@@ -79,6 +79,15 @@ def joint_actions_per_agent(pi: torch.Tensor, actions: torch.Tensor) -> torch.Te
     return own * pi.unsqueeze(0) + (1 - own) * actions.unsqueeze(0)
 
 
+@torch.no_grad()
+def explore(actor, obs, w, noise_std: float, mask: torch.Tensor, generator) -> torch.Tensor:
+    """obs [B, n, o], w [B, d] -> actor actions [B, n, a] plus Gaussian noise on real slots, in [-1, 1]."""
+    a = actor(obs, w)
+    if noise_std > 0:
+        a = (a + torch.randn(a.shape, generator=generator) * noise_std * mask).clamp(-1, 1)
+    return a
+
+
 class MOMATD3:
     name = "moma-td3"
 
@@ -159,13 +168,8 @@ class MOMATD3:
         return out
 
     # --- acting ---
-    @torch.no_grad()
     def act(self, obs, w, noise_std: float = 0.0) -> torch.Tensor:
-        """obs [B, n, o], w [B, d] (tensors) -> actions [B, n, a] in [-1, 1]."""
-        a = self.actor(obs, w)
-        if noise_std > 0:
-            a = (a + torch.randn(a.shape, generator=self.generator) * noise_std * self.action_mask).clamp(-1, 1)
-        return a
+        return explore(self.actor, obs, w, noise_std, self.action_mask, self.generator)
 
     # --- checkpointing (tensors only; safetensors on disk) ---
     def modules(self) -> dict[str, torch.nn.Module]:

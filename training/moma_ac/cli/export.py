@@ -11,8 +11,8 @@ from ..io import atomic_write_json
 from ..algos import make_algo, make_config
 
 
-def load_run_actor(run_dir: Path):
-    """(actor, spec, config, state) of a run directory."""
+def load_run(run_dir: Path):
+    """(algo with trained networks, spec, config, state) of a run directory."""
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
         raise MomaError(f"{str(run_dir)!r} is not a run directory (no config.json)")
@@ -22,6 +22,12 @@ def load_run_actor(run_dir: Path):
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["algo_config"].items()}
     algo = make_algo(algo_name, spec, make_config(algo_name, **overrides))
     state = checkpoint.load_weights(run_dir / "checkpoint", algo)
+    return algo, spec, cfg, state
+
+
+def load_run_actor(run_dir: Path):
+    """(actor, spec, config, state) of a run directory."""
+    algo, spec, cfg, state = load_run(run_dir)
     return algo.actor, spec, cfg, state
 
 

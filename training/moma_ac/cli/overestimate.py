@@ -2,14 +2,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from .. import checkpoint, testbed
-from ..algos import make_algo, make_config
 from ..errors import MomaError
 from ..overestimation import study
 from .common import run_cli
+from .export import load_run
 
 
 def main(argv=None) -> int:
@@ -18,16 +16,9 @@ def main(argv=None) -> int:
     p.add_argument("--samples", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args(argv)
-    cfg_path = Path(a.run) / "config.json"
-    if not cfg_path.is_file():
-        raise MomaError(f"{a.run!r} is not a run directory (no config.json)")
-    cfg = json.loads(cfg_path.read_text())
+    algo, spec, cfg, _ = load_run(Path(a.run))
     if cfg["run"]["algo"] not in ("moma-td3", "moma-ddpg"):
         raise MomaError("the overestimation study needs a moma-td3 or moma-ddpg run (a centralised critic)")
-    spec = testbed.task_spec(cfg["run"]["task"])
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["algo_config"].items()}
-    algo = make_algo(cfg["run"]["algo"], spec, make_config(cfg["run"]["algo"], **overrides))
-    checkpoint.load_weights(Path(a.run) / "checkpoint", algo)
     res = study(algo.actor, algo.critics, spec.task_id, a.samples, gamma=algo.cfg.gamma, seed=a.seed,
                 max_episode_steps=cfg["run"]["max_episode_steps"])
     print(f"{spec.task_id} {cfg['run']['algo']}: utility error mean {res['mean']:.2f} std {res['std']:.2f} "
