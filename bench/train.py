@@ -19,6 +19,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--episode-steps", type=int, default=200)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--workers", type=int, default=2, help="processes of the parallel evaluation")
     args = p.parse_args()
     import torch
 
@@ -49,8 +50,20 @@ def main() -> None:
     ts = time.perf_counter() - t
     diff = np.abs(batched.returns - single.returns).max()
     print(f"eval_batched_speedup={ts / tb:.2f} (batched {n / tb:.2f} episodes/s, one at a time {n / ts:.2f} episodes/s, "
-          f"{n} episodes x {args.episode_steps} steps; max |return difference| {diff:.3g})", flush=True)
+          f"{n} episodes x {args.episode_steps} steps, 1 process; max |return difference| {diff:.3g})", flush=True)
+    import functools
+
+    from moma_ac import bundle
+    from moma_ac.evaluation import bundle_team_policy
+    with tempfile.TemporaryDirectory() as tmp:  # workers rebuild the policy from a bundle of the same weights
+        bundle.export(trainer.algo.actor, trainer.spec, f"{tmp}/b", algorithm="moma-td3", steps=0, seed=0)
+        t = time.perf_counter()
+        evaluate(None, "HalfCheetah-2x3", workers=args.workers, **kw,
+                 policy_factory=functools.partial(bundle_team_policy, f"{tmp}/b"))
+        tp = time.perf_counter() - t
+    print(f"eval_parallel_speedup={ts / tp:.2f} (batched over {args.workers} worker processes {n / tp:.2f} episodes/s, "
+          f"one at a time {n / ts:.2f} episodes/s, start-up of the workers included)", flush=True)
 
 
-if __name__ == "__main__":
+if __name__ == "__main__":  # guarded: the parallel evaluation spawns worker processes
     main()

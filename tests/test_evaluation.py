@@ -37,3 +37,20 @@ def test_batched_equals_one_at_a_time():
 def test_episodes_use_distinct_start_states():
     cs = evaluate(CountingPolicy(), "HalfCheetah-2x3", n_weights=1, episodes_per_weight=3, max_episode_steps=10)
     assert len(np.unique(cs.episode_returns[0], axis=0)) == 3
+
+
+def test_parallel_workers_give_the_same_coverage_set(actor_and_bundle):
+    import functools
+
+    from moma_ac.evaluation import bundle_team_policy
+    _, path = actor_and_bundle
+    import torch
+    kw = dict(n_weights=4, episodes_per_weight=2, max_episode_steps=30)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # workers run 1 thread each; bits depend on the thread count, not the split
+    try:
+        one = evaluate(bundle_team_policy(str(path)), "HalfCheetah-2x3", **kw)
+    finally:
+        torch.set_num_threads(threads)
+    two = evaluate(None, "HalfCheetah-2x3", workers=2, policy_factory=functools.partial(bundle_team_policy, str(path)), **kw)
+    np.testing.assert_allclose(two.episode_returns, one.episode_returns, rtol=0, atol=1e-9)

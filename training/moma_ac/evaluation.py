@@ -62,25 +62,65 @@ def run_episodes(policy: Policy, envs: list[testbed.MomaEnv], weights: np.ndarra
 
 def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_weight: int = 5, seed: int = EVAL_SEED,
              batch_size: int | None = None, pool: EnvPool | None = None, n_objectives: int | None = None,
-             max_episode_steps: int = 1000) -> CoverageSet:
+             max_episode_steps: int = 1000, workers: int = 1, policy_factory: Callable[[], Policy] | None = None
+             ) -> CoverageSet:
     """Coverage set of `policy`. Episode e of every omega starts from reset(seed + e) (common random numbers).
 
     batch_size: episodes stepped together (default all W*E; 1 = one episode at a time).
+    workers > 1: the episodes are split over that many processes (MuJoCo stepping is the bound once the
+    policy is batched); `policy_factory` (picklable, e.g. functools.partial of a module-level function)
+    rebuilds the policy in each worker. Results are deterministic for a given (batch_size, workers).
     """
-    pool = pool or EnvPool(task_id, max_episode_steps)
     d = n_objectives or len(testbed.check_task_id(task_id).objectives)
     weights = equally_spaced(n_weights, d)
     jobs = [(k, e) for k in range(n_weights) for e in range(episodes_per_weight)]
-    batch_size = batch_size or len(jobs)
-    envs = pool.take(min(batch_size, len(jobs)))
+    if workers > 1:
+        if policy_factory is None:
+            raise ValueError("workers > 1 needs a picklable policy_factory")
+        rets = _run_parallel(policy_factory, task_id, max_episode_steps, weights, jobs, seed, batch_size, workers)
+    else:
+        rets = _run_jobs(policy, pool or EnvPool(task_id, max_episode_steps), weights, jobs, seed, batch_size)
     ep_returns = np.zeros((n_weights, episodes_per_weight, d))
-    for start in range(0, len(jobs), batch_size):
-        chunk = jobs[start:start + batch_size]
-        rets = run_episodes(policy, envs[: len(chunk)], weights[[k for k, _ in chunk]], [seed + e for _, e in chunk])
-        for (k, e), r in zip(chunk, rets):
-            ep_returns[k, e] = r
+    for (k, e), r in zip(jobs, rets):
+        ep_returns[k, e] = r
     means = ep_returns.mean(axis=1)
     return CoverageSet(weights, means, ep_returns, metrics.pareto_front(means))
+
+
+def _run_jobs(policy, pool: EnvPool, weights, jobs, seed: int, batch_size: int | None) -> np.ndarray:
+    batch_size = batch_size or len(jobs)
+    envs = pool.take(min(batch_size, len(jobs)))
+    out = []
+    for start in range(0, len(jobs), batch_size):
+        chunk = jobs[start:start + batch_size]
+        out.append(run_episodes(policy, envs[: len(chunk)], weights[[k for k, _ in chunk]], [seed + e for _, e in chunk]))
+    return np.concatenate(out) if out else np.zeros((0, weights.shape[1]))
+
+
+def _worker(args) -> np.ndarray:
+    policy_factory, task_id, max_steps, weights, jobs, seed, batch_size = args
+    import torch
+    torch.set_num_threads(1)
+    return _run_jobs(policy_factory(), EnvPool(task_id, max_steps), weights, jobs, seed, batch_size)
+
+
+def _run_parallel(policy_factory, task_id, max_steps, weights, jobs, seed, batch_size, workers) -> np.ndarray:
+    import multiprocessing as mp
+
+    parts = [jobs[w::workers] for w in range(workers)]  # interleaved: every worker gets every omega range
+    with mp.get_context("spawn").Pool(workers) as p:
+        rets = p.map(_worker, [(policy_factory, task_id, max_steps, weights, part, seed,
+                                batch_size and max(1, batch_size // workers)) for part in parts])
+    out = np.zeros((len(jobs), weights.shape[1]))
+    for w, r in enumerate(rets):
+        out[w::workers] = r
+    return out
+
+
+def bundle_team_policy(path: str) -> Policy:
+    """Picklable policy factory target: the team policy of a bundle (functools.partial(bundle_team_policy, p))."""
+    from . import bundle
+    return bundle.team_policy(bundle.load_team(path))
 
 
 def random_policy(act_dim: int, n_agents: int, seed: int = 0) -> Policy:

@@ -5,7 +5,8 @@ import argparse
 from pathlib import Path
 
 from .. import bundle
-from ..evaluation import EVAL_SEED, evaluate
+from ..errors import MomaError
+from ..evaluation import EVAL_SEED, bundle_team_policy, evaluate
 from ..io import atomic_write_json
 from ..plotting import plot_front
 from ..training import actor_policy
@@ -23,6 +24,7 @@ def main(argv=None) -> int:
     p.add_argument("--batch-size", type=int, default=0, help="episodes stepped together (0 = all)")
     p.add_argument("--png", default=None, help="Pareto-front plot (default: TARGET/front.png)")
     p.add_argument("--json", default=None, help="write metrics and front as JSON here")
+    p.add_argument("--workers", type=int, default=1, help="processes to split the episodes over (bundles only)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default); results are bit-stable "
                    "for a fixed thread count")
     args = p.parse_args(argv)
@@ -37,11 +39,17 @@ def main(argv=None) -> int:
     else:
         actor, spec, cfg, _ = load_run_actor(target)
         policy, task, objectives, title = actor_policy(actor), spec.task_id, spec.objectives, f"run {target.name}"
-    for name in ("weights", "episodes"):
+    for name in ("weights", "episodes", "workers"):
         if getattr(args, name) <= 0:
-            from ..errors import MomaError
             raise MomaError(f"--{name} must be > 0")
-    cs = evaluate(policy, task, args.weights, args.episodes, seed=args.seed, batch_size=args.batch_size or None)
+    factory = None
+    if args.workers > 1:
+        if not (target / bundle.MANIFEST).is_file():
+            raise MomaError("--workers > 1 evaluates bundles only (moma-export the run first)")
+        import functools
+        factory = functools.partial(bundle_team_policy, str(target))
+    cs = evaluate(policy, task, args.weights, args.episodes, seed=args.seed, batch_size=args.batch_size or None,
+                  workers=args.workers, policy_factory=factory)
     met = cs.metrics()
     print(f"{task}  EUM={met['eum']:.2f}  HV={met['hv']:.4g}  cardinality={met['cardinality']}  "
           f"sparsity={met['sparsity']:.4g}  ({args.weights} omegas x {args.episodes} episodes)")
