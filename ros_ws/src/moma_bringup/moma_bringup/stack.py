@@ -66,28 +66,28 @@ def up(args) -> int:
         threading.Thread(target=forward, args=(name, proc.stdout), daemon=True).start()
         procs.append((name, proc))
         print(f"[stack] started {name} (pid {proc.pid})", flush=True)
-    code = 130
     try:
-        while True:
-            for k, (name, proc) in enumerate(procs):
-                rc = proc.poll()
-                if rc is None:
-                    continue
-                if name == "sim" and rc == 0:
-                    print("[stack] sim finished its episodes; stopping", flush=True)
-                    code = 0
-                else:
-                    print(f"[stack] {name} (pid {proc.pid}) exited with code {rc}; stopping the stack", flush=True)
-                    code = 3 if name == "sim" else 10 + (k - 1)
-                raise StopIteration
-            time.sleep(0.1)
-    except StopIteration:
-        pass
+        return wait_for_exit(procs)
     except KeyboardInterrupt:
         print("[stack] interrupted; stopping", flush=True)
+        return 130
     finally:
         stop(procs)
-    return code
+
+
+def wait_for_exit(procs) -> int:
+    """Block until a process exits; the stack's exit code says which (see the module docstring)."""
+    while True:
+        for k, (name, proc) in enumerate(procs):
+            rc = proc.poll()
+            if rc is None:
+                continue
+            if name == "sim" and rc == 0:
+                print("[stack] sim finished its episodes; stopping", flush=True)
+                return 0
+            print(f"[stack] {name} (pid {proc.pid}) exited with code {rc}; stopping the stack", flush=True)
+            return 3 if name == "sim" else 10 + (k - 1)
+        time.sleep(0.1)
 
 
 def stop(procs, grace: float = 5.0) -> None:
