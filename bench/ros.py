@@ -16,6 +16,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
 
 from common import reference
 
@@ -29,6 +30,8 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=dom)
     node = rclpy.create_node("moma_bench", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
     diag = {}
     node.create_subscription(DiagnosticArray, "/diagnostics",
                              lambda m: [diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status], 10)
@@ -36,7 +39,7 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
         first = None
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:  # agents answering: steps advance
-            _spin(node, ctx)
+            executor.spin_once(timeout_sec=0.05)
             s = int(diag.get("moma_sim", {}).get("steps", 0))
             agents_up = all(f"moma_policy/agent_{i}" in diag for i in range(n_agents))
             if s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0:
@@ -46,7 +49,7 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
             raise SystemExit(f"{task}: the stack did not start stepping")
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            _spin(node, ctx)
+            executor.spin_once(timeout_sec=0.05)
         sim = diag["moma_sim"]
         steps = int(sim["steps"]) - first[1]
         misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("moma_sim/"))
@@ -57,15 +60,6 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
         stack.wait(timeout=20)
         node.destroy_node()
         ctx.try_shutdown()
-
-
-def _spin(node, ctx):
-    from rclpy.executors import SingleThreadedExecutor
-    ex = getattr(node, "_bench_ex", None)
-    if ex is None:
-        ex = node._bench_ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-    ex.spin_once(timeout_sec=0.05)
 
 
 def main() -> None:
