@@ -174,7 +174,7 @@ TRAIN = ["--task", "Hopper-3x1", "--steps", "1500", "--max-episode-steps", "50",
          "--batch-size", "32", "--hidden", "32", "32", "--seed", "4", "--no-progress"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT, signal.SIGTERM])
 def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, sig):
     out = tmp_path / "run"
     proc = subprocess.Popen([str(BIN / "moma-train"), *TRAIN, "--out", str(out)], stderr=subprocess.PIPE, text=True)
@@ -186,8 +186,8 @@ def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, 
     _, err = proc.communicate(timeout=60)
     if proc.returncode == 0:
         pytest.skip("the run finished before the signal landed")
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "interrupted" in err
+    if sig in (signal.SIGINT, signal.SIGTERM):  # unwinds cleanly: one line, exit code 130
+        assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
     done = run_cli("moma-train", *TRAIN, "--out", out, "--resume")
     assert done.returncode == 0, done.stderr
     rows = json.loads((out / "metrics.json").read_text())

@@ -43,8 +43,15 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls, skip=(), defaults_
             parser.add_argument(flag, type=kind, default=dflt, help=help_)
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: finally blocks run (Ray shut down, files closed)
+
+
 def run_cli(prog: str, main: Callable[[list[str] | None], int], argv=None) -> None:
-    """Run `main`; a MomaError becomes one line on stderr and exit code 2, Ctrl-C exit code 130."""
+    """Run `main`; a MomaError becomes one line on stderr and exit code 2, Ctrl-C / SIGTERM exit code 130."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         code = main(argv)
     except MomaError as e:
