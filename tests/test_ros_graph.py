@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from ros_graph import REPO, policy_cmd, sim_cmd
+from ros_graph import PY, REPO, policy_cmd, sim_cmd
 
 TASK = "HalfCheetah-2x3"
 
@@ -155,3 +155,50 @@ def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, sec
                  10, "bundle swapped")
     bad = subprocess.run([str(bin_ / "moma-pref"), "-1", "2"], env=env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "must be finite" in bad.stderr
+
+
+def test_reset_and_pause_services(ros, actor_and_bundle):
+    from std_srvs.srv import SetBool, Trigger
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    lis.wait_for(lambda: len(lis.actions[0]) > 20, 60, "stepping")
+    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
+    pause = lis.node.create_client(SetBool, "/moma_sim/pause")
+    assert reset.wait_for_service(timeout_sec=20) and pause.wait_for_service(timeout_sec=20)
+
+    def call(client, req):
+        fut = client.call_async(req)
+        lis.wait_for(lambda: fut.done(), 20, "a service answer")
+        return fut.result()
+
+    assert call(reset, Trigger.Request()).success
+    lis.wait_for(lambda: any(e.get("reason") == "reset service" for e in lis.episodes), 20, "the reset episode summary")
+    assert call(pause, SetBool.Request(data=True)).message == "paused"
+    lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
+    steps, n = lis.diag["moma_sim"]["steps"], len(lis.actions[0])
+    seen = len(lis.episodes)
+    lis.diag.pop("moma_sim")  # wait for a fresh diagnostics message taken while paused
+    lis.wait_for(lambda: "moma_sim" in lis.diag, 10, "diagnostics while paused")
+    assert lis.diag["moma_sim"]["steps"] == steps and len(lis.actions[0]) == n and len(lis.episodes) == seen
+    assert call(pause, SetBool.Request(data=False)).message == "running"
+    lis.wait_for(lambda: len(lis.actions[0]) > n + 20, 20, "stepping again after resume")
+
+
+def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_path):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("agent_0", policy_cmd(path, 0))
+    lis.wait_for(lambda: "moma_policy/agent_0" in lis.diag, 30, "agent up")
+    out = tmp_path / "trainer_run"
+    trainer = procs.start("trainer", [PY, "-m", "moma_trainer.trainer_node", "--ros-args", "-p", "task:=HalfCheetah-2x3",
+                                      "-p", "steps:=200", "-p", f"out:={out}", "-p", "eval_every_episodes:=2",
+                                      "-p", "eval_weights:=2", "-p", "eval_episodes:=1", "-p", "max_episode_steps:=50",
+                                      "-p", "learning_starts:=100"])
+    assert trainer.wait(timeout=180) == 0, procs.log("trainer")
+    bundles = sorted((out / "bundles").iterdir())
+    assert [b.name for b in bundles] == ["step_00000100", "step_00000200"]
+    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("bundle") == str(bundles[-1]), 20,
+                 "agent 0 switched to the trainer's last bundle")

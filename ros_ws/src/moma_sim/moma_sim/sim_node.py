@@ -223,8 +223,11 @@ class SimNode(Node):
 
     def on_pause(self, request, response):
         self.paused = bool(request.data)
-        if not self.paused:
-            self.published_at = time.monotonic()
+        if not self.paused and self.mode == "lockstep":
+            if all(a is not None for a in self.answers):
+                self.try_step_lockstep(timed_out=False)  # the answers that came in while paused
+            else:
+                self.publish_observations(resend=True)
         response.success, response.message = True, "paused" if self.paused else "running"
         return response
 
