@@ -63,7 +63,8 @@ def main(argv=None) -> int:
     if args.evaluate:
         atomic_write_json(out / "metrics.json", {**metrics, "task_id": spec.task_id, "front": front,
                                                  "returns": cs.returns.tolist()})
-        plot_front(cs.returns, cs.front, spec.objectives, out / "front.png", title=f"{spec.task_id} {out.name}")
+        plot_front(cs.returns, cs.front, spec.objectives, out / "front.png",
+                   title=f"{spec.task_id} {cfg['run']['algo']} bundle, step {state['step']}")
         print(f"evaluated: EUM={metrics['eum']:.2f} HV={metrics['hv']:.4g} cardinality={metrics['cardinality']}")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
     return 0
