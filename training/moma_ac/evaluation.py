@@ -70,6 +70,7 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
     workers > 1: the episodes are split over that many processes (MuJoCo stepping is the bound once the
     policy is batched); `policy_factory` (picklable, e.g. functools.partial of a module-level function)
     rebuilds the policy in each worker. Results are deterministic for a given (batch_size, workers).
+    Workers are spawned: a calling script needs the usual `if __name__ == "__main__":` guard.
     """
     d = n_objectives or len(testbed.check_task_id(task_id).objectives)
     weights = equally_spaced(n_weights, d)
