@@ -66,10 +66,10 @@ def main() -> None:
                                              capture_output=True, text=True, check=True).stdout)
             ref = reference("reference_update.py", "--agents", n, "--obs", o, "--act", a, "--objectives", d,
                             "--threads", threads, "--seconds", args.seconds)["reference_updates_per_s"]
-            frac = mine["rate"] * mine["flops"] / (mine["peak"] * threads)
+            frac = mine["rate"] * mine["flops"] / mine["peak"]  # peak measured at the same thread count
             print(f"update_speedup={mine['rate'] / ref:.2f} (ours {mine['rate']:.1f}/s, reference {ref:.1f}/s, {task}, "
                   f"{threads} thread{'s' if threads > 1 else ''}; {mine['flops'] / 1e6:.0f} MFLOP/update, "
-                  f"{frac:.0%} of the measured fp32 GEMM peak {mine['peak'] / 1e9:.0f} GFLOP/s/thread)", flush=True)
+                  f"{frac:.0%} of the measured fp32 256x256 GEMM peak, {mine['peak'] / 1e9:.0f} GFLOP/s at {threads} thread(s))", flush=True)
 
 
 if __name__ == "__main__":
