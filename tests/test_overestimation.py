@@ -30,7 +30,8 @@ def test_summary_is_one_sided_t_test():
 
 
 def test_study_with_constant_critic_on_a_real_env():
-    """Known critic (constant 100 per objective) and known return: the error equals 100 - realised."""
+    """Known critic (100 per objective, so w.Q = 100 for any omega): error = 100 - realised return."""
+    torch.manual_seed(0)
     actor = MultiHeadActor(9, (1, 1, 1), 2, (8,))
     critics = VectorCritics(3 * (9 + 1) + 2, 2, 2, (4,))
     with torch.no_grad():
@@ -38,6 +39,8 @@ def test_study_with_constant_critic_on_a_real_env():
             layer.weight.zero_()
             layer.bias.zero_()
         critics.out.bias += 100.0
-    out = study(actor, critics, "Hopper-3x1", n_samples=4, gamma=0.0, max_episode_steps=30)
-    # gamma 0: realised = w.r_t of one step; Hopper rewards per step are small, so every error is near 100
-    assert out["n"] == 4 and all(90 < e < 100.5 for e in out["errors"]) and out["p_value"] < 0.01
+    out = study(actor, critics, "Hopper-3x1", n_samples=4, gamma=0.9, max_episode_steps=30)
+    assert out["n"] == 4 and np.allclose(out["estimates"], 100.0, atol=1e-4)
+    np.testing.assert_allclose(out["errors"], np.array(out["estimates"]) - np.array(out["realised"]))
+    # Hopper's per-step utilities are O(1), so a 30-step discounted tail is far below 100: overestimation
+    assert all(abs(r) < 50 for r in out["realised"]) and out["p_value"] < 0.01

@@ -43,7 +43,7 @@ def study(actor, critics, task_id: str, n_samples: int = 100, gamma: float = 0.9
     rng = np.random.default_rng(seed)
     env = make(task_id, max_episode_steps=max_episode_steps)
     d = env.spec.n_objectives
-    errors = []
+    estimates, realised = [], []
     for k in range(n_samples):
         w = sample_simplex(rng, d).astype(np.float64)
         obs = env.reset_arrays(seed=seed + k).astype(np.float32)
@@ -59,5 +59,7 @@ def study(actor, critics, task_id: str, n_samples: int = 100, gamma: float = 0.9
             done = term or trunc
         t = int(rng.integers(len(utilities)))
         # a truncated episode's tail is cut at the time limit, as in the paper's protocol
-        errors.append(scalarised_estimate(critics, observations[t], actions[t], w) - discounted_from(utilities, t, gamma))
-    return {**summarise(errors), "errors": errors}
+        estimates.append(scalarised_estimate(critics, observations[t], actions[t], w))
+        realised.append(discounted_from(utilities, t, gamma))
+    errors = [e - r for e, r in zip(estimates, realised)]
+    return {**summarise(errors), "errors": errors, "estimates": estimates, "realised": realised}

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from std_msgs.msg import String
@@ -30,6 +32,7 @@ class TrainerNode(Node):
                    max_episode_steps=p("max_episode_steps", 1000).value)
         learning_starts = p("learning_starts", 25_000).value
         self.export_mode = p("export", "each_eval").value
+        self.linger_s = p("announce_linger_s", 3.0).value  # keep the latched bundle up after training
         ns = p("namespace", graph.DEFAULT_NAMESPACE).value
         if self.export_mode not in ("each_eval", "end"):
             raise StartupError(f"export must be 'each_eval' or 'end', got {self.export_mode!r}")
@@ -69,7 +72,10 @@ def main(args=None) -> int:
         node = TrainerNode()
         check_parameters(node)
         node.trainer.train()
-        node.bundle_pub.wait_for_all_acked()
+        # transient_local lives only as long as its writer: stay a moment so that nodes still being
+        # discovered get the final bundle, then make sure every matched one acknowledged it
+        time.sleep(node.linger_s)
+        node.bundle_pub.wait_for_all_acked(Duration(seconds=5.0))
         return 0
     except (StartupError, ParameterException) as e:
         print(f"[ERROR] {e}", file=sys.stderr)
