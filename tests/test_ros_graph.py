@@ -202,3 +202,19 @@ def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_pat
     assert [b.name for b in bundles] == ["step_00000100", "step_00000200"]
     lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("bundle") == str(bundles[-1]), 20,
                  "agent 0 switched to the trainer's last bundle")
+
+
+def test_launch_file_uses_the_launcher_defaults():
+    """`launch` is not in the PyPI ROS set: check the file compiles and takes every sim default from the
+    same module the stack launcher uses, so the two cannot drift."""
+    import ast
+
+    from moma_bringup import defaults, stack
+    src = (REPO / "ros_ws/src/moma_bringup/launch/stack.launch.py").read_text()
+    tree = ast.parse(src)
+    compile(tree, "stack.launch.py", "exec")
+    assert "defaults.SIM" in src and "defaults.NAMESPACE" in src
+    assert {"task", "mode", "action_timeout", "episodes", "realtime_factor", "seed"} <= set(defaults.SIM)
+    assert stack.defaults is defaults
+    installed = REPO / "ros_ws/install/moma_bringup/share/moma_bringup/launch/stack.launch.py"
+    assert installed.is_file()  # colcon installs it for `ros2 launch moma_bringup stack.launch.py`
