@@ -26,7 +26,7 @@ rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
 node = rclpy.create_node("moma_demo")
 pref = node.create_publisher(Float32MultiArray, graph.preference_topic("/moma"), graph.LATCHED)
 inbox, live, labels = [], [], []
-node.create_subscription(String, graph.topic("/moma", "episode"), lambda m: inbox.append(json.loads(m.data)), graph.LOCKSTEP)
+node.create_subscription(String, graph.topic("/moma", "episode"), lambda m: inbox.append(json.loads(m.data)), graph.EPISODES)
 ex = SingleThreadedExecutor()
 ex.add_node(node)
 try:

@@ -91,7 +91,7 @@ class Listener:
         self.node = rclpy.create_node("moma_test_listener", context=self.ctx)
         self.episodes, self.actions, self.diag = [], defaultdict(list), {}
         self.cond = threading.Condition()
-        self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.LOCKSTEP)
+        self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.EPISODES)
         for i in range(n_agents):
             self.node.create_subscription(JointState, graph.action_topic(namespace, i),
                                           lambda m, i=i: self._on_action(i, m), graph.LOCKSTEP)

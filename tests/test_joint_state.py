@@ -4,7 +4,8 @@ import pytest
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationDecoder, observation_fields, preference_tag, validate_action
+from moma_ac.joint_state import (ObservationDecoder, ObservationEncoder, observation_fields, preference_tag,
+                                 validate_action)
 
 
 @pytest.mark.parametrize("task", ["HalfCheetah-2x3", "HalfCheetah-6x1", "Hopper-3x1", "Walker2d-2x3"])
@@ -19,6 +20,11 @@ def test_round_trip_equals_env_observation(task):
         qpos, qvel = env.joint_values()
         for i, a in enumerate(s.agents):
             names, pos, vel = observation_fields(a, qpos, qvel)
+            fast = ObservationEncoder(a, *env.joint_addresses())  # what the sim node publishes
+            fpos, fvel = fast.encode(*env.raw_state())
+            assert fast.names == names
+            np.testing.assert_array_equal(fpos, pos)
+            np.testing.assert_array_equal(fvel, vel)
             perm = rng.permutation(len(names))  # message order does not matter
             got = decoders[i].decode([names[k] for k in perm], pos[perm], vel[perm])
             np.testing.assert_array_equal(got, obs[i].astype(np.float32))

@@ -53,8 +53,10 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
     procs.start("agent_1_restarted", policy_cmd(hopper_bundle, 1))
     lis.wait_for(lambda: len(lis.actions[1]) > n_before + 5, 60, "the restarted agent 1 answering")
     rejoin_s = time.monotonic() - t0
-    # transient_local: the restarted process got omega (0.3, 0.7) without anyone publishing it again
-    assert lis.actions[1][-1][1] == "omega=0.300000012,0.699999988"
+    # transient_local: the restarted process gets omega (0.3, 0.7) without anyone publishing it again (its
+    # very first answers may precede that delivery; the sim re-asks such steps until the agents agree)
+    lis.wait_for(lambda: lis.actions[1][-1][1] == "omega=0.300000012,0.699999988", 10,
+                 "the restarted agent on the latched omega")
     assert int(lis.diag["moma_sim"]["steps"]) >= steps_then
     print(f"restarted agent answered {rejoin_s:.2f}s after its process started")
     assert procs.procs["sim"].poll() is None and procs.procs["agent_0"].poll() is None

@@ -22,6 +22,23 @@ def observation_fields(spec: AgentSpec, joint_qpos: dict[str, float], joint_qvel
     return list(names), pos, vel
 
 
+class ObservationEncoder:
+    """Sim side, per agent: `observation_fields` as two precomputed gathers from qpos/qvel (no dicts per step)."""
+
+    def __init__(self, spec: AgentSpec, qpos_adr: dict[str, int], dof_adr: dict[str, int]):
+        self.names = list(spec.observed_joints)
+        fields = set(spec.observation)
+        self._qpos = np.array([qpos_adr[j] for j in self.names], dtype=np.int64)
+        self._qvel = np.array([dof_adr[j] for j in self.names], dtype=np.int64)
+        self._pos_seen = np.array([(j, "position") in fields for j in self.names])
+        self._vel_seen = np.array([(j, "velocity") in fields for j in self.names])
+
+    def encode(self, qpos: np.ndarray, qvel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """-> (position, velocity) float64 arrays aligned with `self.names`, NaN where not observed."""
+        return (np.where(self._pos_seen, qpos[self._qpos], np.nan),
+                np.where(self._vel_seen, qvel[self._qvel], np.nan))
+
+
 class ObservationDecoder:
     """Builds agent i's padded actor input from a JointState's (name, position, velocity)."""
 

@@ -253,6 +253,14 @@ class MomaEnv:
             self.agents = []
         return self.observations(), np.array(reward, dtype=np.float64), bool(terminated), bool(truncated)
 
+    def joint_addresses(self) -> tuple[dict[str, int], dict[str, int]]:
+        """qpos and qvel address of every 1-dof joint by name."""
+        return dict(self._qpos_adr), dict(self._dof_adr)
+
+    def raw_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """MuJoCo's qpos and qvel of the current step (read-only views; copy to keep)."""
+        return self._data.qpos, self._data.qvel
+
     def joint_values(self) -> tuple[dict[str, float], dict[str, float]]:
         """Current qpos and qvel of every 1-dof joint by name (what observation messages carry)."""
         qpos, qvel = self._data.qpos, self._data.qvel

@@ -11,6 +11,10 @@ LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Rel
 # preference / policy_bundle: the last value is kept for late-joining nodes
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# episode summaries: reliable like LOCKSTEP, and the last 100 kept for monitors that join late (a volatile
+# subscriber still matches; it just gets no history)
+EPISODES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def topic(namespace: str, name: str) -> str:

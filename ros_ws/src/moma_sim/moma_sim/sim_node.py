@@ -23,7 +23,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import observation_fields, validate_action
+from moma_ac.joint_state import ObservationEncoder, validate_action
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.spin import StartupError, run_node
@@ -52,13 +52,14 @@ class SimNode(Node):
         except MomaError as e:
             raise StartupError(str(e)) from None
         self.spec = self.env.spec
+        self.encoders = [ObservationEncoder(a, *self.env.joint_addresses()) for a in self.spec.agents]
         n, ns = self.spec.n_agents, self.namespace
         self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
         for i in range(n):
             self.create_subscription(JointState, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m), graph.LOCKSTEP)
         self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
         self.reward_pub = self.create_publisher(Float32MultiArray, graph.topic(ns, "reward"), graph.LOCKSTEP)
-        self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.LOCKSTEP)
+        self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -112,11 +113,12 @@ class SimNode(Node):
         self.stamp_ns = int(round(self.total_steps * self.spec.control_dt * 1e9))
         self.answers = [None] * self.spec.n_agents  # (tag, torques) per agent for this stamp
         self.published_at = time.monotonic()
-        qpos, qvel = self.env.joint_values()
-        for i, agent in enumerate(self.spec.agents):
+        qpos, qvel = self.env.raw_state()
+        for i, encoder in enumerate(self.encoders):
             msg = JointState()
             graph.ns_to_stamp(self.stamp_ns, msg.header.stamp)
-            msg.name, msg.position, msg.velocity = observation_fields(agent, qpos, qvel)
+            msg.name = encoder.names
+            msg.position, msg.velocity = encoder.encode(qpos, qvel)
             self.obs_pubs[i].publish(msg)
         clock = Clock()
         graph.ns_to_stamp(self.stamp_ns, clock.clock)
