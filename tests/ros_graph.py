@@ -13,6 +13,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from moma_bringup.stack import ros_args  # the launcher's own argument builder
+
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
 _rng = random.Random(os.getpid() ^ int(time.time() * 1e6))
@@ -22,25 +24,13 @@ def fresh_domain_id() -> int:
     return _rng.randint(1, 100)
 
 
-def ros_args(**params) -> list[str]:
-    out = ["--ros-args"]
-    for k, v in params.items():
-        if k == "node_name":
-            out += ["-r", f"__node:={v}"]
-            continue
-        if isinstance(v, (list, tuple)):
-            v = "[" + ",".join(str(float(x)) for x in v) + "]"
-        out += ["-p", f"{k}:={v}"]
-    return out
-
-
 def sim_cmd(**params) -> list[str]:
-    return [PY, "-m", "moma_sim.sim_node", *ros_args(**params)]
+    return [PY, "-m", "moma_sim.sim_node", *ros_args(params)]
 
 
 def policy_cmd(bundle, agent: int, **params) -> list[str]:
     return [PY, "-m", "moma_agents.policy_node",
-            *ros_args(bundle=str(bundle), agent=agent, node_name=f"moma_policy_{agent}", **params)]
+            *ros_args({"bundle": str(bundle), "agent": agent, **params}, f"moma_policy_{agent}")]
 
 
 class Processes:

@@ -6,14 +6,27 @@ from pathlib import Path
 import numpy as np
 
 
-def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | Path, title: str = "",
-               live: np.ndarray | None = None, live_labels: list[str] | None = None) -> Path:
-    """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes."""
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend (the one place that selects it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    return plt
 
+
+def save(fig, path: str | Path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    pyplot().close(fig)
+    return path
+
+
+def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | Path, title: str = "",
+               live: np.ndarray | None = None, live_labels: list[str] | None = None) -> Path:
+    """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes."""
+    plt = pyplot()
     returns, front = np.asarray(returns), np.asarray(front)
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
     ax.scatter(returns[:, 0], returns[:, 1], s=12, c="0.7", label="mean return per omega")
@@ -30,8 +43,4 @@ def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | P
     ax.set_title(title + ("" if len(objectives) == 2 else f" (first 2 of {len(objectives)} objectives)"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -14,6 +14,7 @@ import numpy as np
 from . import metrics
 from .errors import MomaError
 from .io import atomic_write_text, ensure_writable_dir
+from .plotting import pyplot, save
 
 METRICS = ("eum", "hv", "cardinality", "sparsity")
 REFERENCE_ALGO = "moma-td3"
@@ -120,11 +121,7 @@ def markdown(summary: list[dict], tests: list[dict]) -> str:
 
 
 def plot_curves(runs, out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     paths = []
     for task in sorted({r["task"] for r in runs}):
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
@@ -144,20 +141,12 @@ def plot_curves(runs, out: Path) -> list[Path]:
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8)
         fig.suptitle(task)
-        fig.tight_layout()
-        path = out / f"curves_{task}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save(fig, out / f"curves_{task}.png"))
     return paths
 
 
 def plot_fronts(runs, out: Path) -> list[Path]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     paths = []
     for task in sorted({r["task"] for r in runs}):
         fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
@@ -171,11 +160,7 @@ def plot_fronts(runs, out: Path) -> list[Path]:
         ax.set_title(f"{task}: final Pareto fronts")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        path = out / f"fronts_{task}.png"
-        fig.savefig(path)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save(fig, out / f"fronts_{task}.png"))
     return paths
 
 
