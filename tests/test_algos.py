@@ -6,7 +6,7 @@ import torch
 
 from conftest import random_batch
 from moma_ac.algos import make_algo, make_config
-from moma_ac.algos.moma_td3 import joint_actions_per_agent, pick_target
+from moma_ac.algos.moma_td3 import joint_actions_per_agent, objective_weights, pick_target, relabel_preferences
 from moma_ac.buffer import ReplayBuffer
 from moma_ac.errors import MomaError
 from types import SimpleNamespace
@@ -129,6 +129,50 @@ def test_config_validation():
         make_config("moma-td3", tau=0.0)
     with pytest.raises(MomaError, match="unknown moma-td3 hyperparameters"):
         make_config("moma-td3", nope=1)
+
+
+def test_relabel_replaces_only_the_chosen_rows_with_simplex_points():
+    b = random_batch(3, 5, 2, 2, B=10)
+    assert relabel_preferences(b, 0.0, torch.Generator().manual_seed(0)) is b
+    out = relabel_preferences(b, 0.5, torch.Generator().manual_seed(0))
+    new = out["w"][:5]
+    assert torch.equal(out["w"][5:], b["w"][5:]) and not torch.equal(new, b["w"][:5])
+    assert (new >= 0).all() and torch.allclose(new.sum(1), torch.ones(5))
+    assert all(torch.equal(out[k], b[k]) for k in b if k != "w")
+    again = relabel_preferences(b, 0.5, torch.Generator().manual_seed(0))
+    assert torch.equal(again["w"], out["w"])  # reproducible from the algorithm's generator
+    # many draws: the first coordinate is uniform on [0, 1] (Dirichlet(1, 1)), mean 1/2, variance 1/12
+    many = relabel_preferences({"w": torch.zeros(20000, 2)}, 1.0, torch.Generator().manual_seed(1))["w"][:, 0]
+    assert abs(many.mean().item() - 0.5) < 0.01 and abs(many.var().item() - 1 / 12) < 0.005
+
+
+def test_update_trains_on_relabelled_preferences():
+    b = random_batch(3, 5, 2, 2, B=16)
+    seen = []
+    algo = small(preference_relabel=1.0)
+    algo.critic_loss = lambda batch: seen.append(batch["w"]) or torch.zeros((), requires_grad=True)
+    algo.update(b)
+    assert not torch.equal(seen[0], b["w"]) and torch.allclose(seen[0].sum(1), torch.ones(16))
+
+
+def test_objective_norm_weights_each_objective_by_inverse_reward_variance():
+    reward = torch.stack([torch.linspace(-10, 10, 64), torch.linspace(-1, 1, 64)], 1)  # var ratio 100
+    w = objective_weights(reward, "reward-std")
+    torch.testing.assert_close(w.mean(), torch.tensor(1.0))
+    torch.testing.assert_close(w[1] / w[0], torch.tensor(100.0))
+    assert objective_weights(reward, "none") is None
+    # the critic loss is the weighted sum of per-objective squared errors
+    b = random_batch(3, 5, 2, 2, B=64)
+    b["reward"] = reward
+    plain, normed = small(), small(objective_norm="reward-std")
+    y = plain.td_target(b)  # same init and generator seed -> same target noise in both
+    q = plain.critics(plain.critics.inputs(b["obs"], b["actions"], b["w"]))
+    sq = ((q - y) ** 2).mean(1).sum(0)  # [d]: per objective, summed over critics
+    torch.testing.assert_close(normed.critic_loss(b), (sq * w).sum(), rtol=1e-5, atol=1e-5)
+    with pytest.raises(MomaError, match="objective_norm"):
+        make_config("moma-td3", objective_norm="max")
+    with pytest.raises(MomaError, match="preference_relabel"):
+        make_config("moma-td3", preference_relabel=1.5)
 
 
 def test_replay_buffer_wraps_and_round_trips():

@@ -19,6 +19,9 @@ from ..errors import MomaError
 from ..networks import MultiHeadActor, VectorCritics
 
 
+OBJECTIVE_NORMS = ("none", "reward-std")
+
+
 @dataclass(frozen=True, kw_only=True)
 class TD3Config:
     learning_rate: float = 3e-4
@@ -45,6 +48,10 @@ class TD3Config:
     """uniform random actions before learning"""
     n_critics: int = 2
     """number of centralised critics (2 = clipped double-Q)"""
+    preference_relabel: float = 0.0
+    """fraction of each minibatch whose stored omega is replaced by a fresh uniform one (0 = the paper)"""
+    objective_norm: str = "none"
+    """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
 
     def __post_init__(self):
         checks = {
@@ -54,6 +61,8 @@ class TD3Config:
             "exploration_noise": self.exploration_noise >= 0, "policy_noise": self.policy_noise >= 0,
             "noise_clip": self.noise_clip >= 0, "policy_frequency": self.policy_frequency >= 1,
             "learning_starts": self.learning_starts >= 0, "n_critics": self.n_critics in (1, 2),
+            "preference_relabel": 0 <= self.preference_relabel <= 1,
+            "objective_norm": self.objective_norm in OBJECTIVE_NORMS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -70,6 +79,28 @@ def pick_target(q_next: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     scal = (q_next * w.unsqueeze(0)).sum(-1)  # [C, B]
     idx = scal.argmin(0)  # ties -> the first critic
     return q_next.gather(0, idx.view(1, -1, 1).expand(1, *q_next.shape[1:]))[0]
+
+
+def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator) -> dict[str, torch.Tensor]:
+    """Replace the omega of the first round(fraction * B) rows by fresh Dirichlet(1) samples.
+
+    Valid off-policy: the critic learns Q(o, a, w) of pi(., w) for any w from any transition, since the
+    stored reward is the vector, and the target uses pi'(o', w) for the new w. Rows are already a
+    random sample, so taking the first ones is a random subset."""
+    k = round(fraction * b["w"].shape[0])
+    if k == 0:
+        return b
+    e = -torch.rand(k, b["w"].shape[1], generator=generator).clamp_min(1e-12).log()  # Exp(1) -> Dirichlet(1)
+    return {**b, "w": torch.cat([e / e.sum(1, keepdim=True), b["w"][k:]])}
+
+
+def objective_weights(reward: torch.Tensor, norm: str) -> torch.Tensor | None:
+    """[d] weights of each objective's squared TD error, mean 1, or None: 1 / the batch's reward variance,
+    so an objective with small rewards (control cost near a slow gait) is fitted as closely as a large one."""
+    if norm == "none":
+        return None
+    inv = 1.0 / reward.var(0).clamp_min(1e-4)
+    return inv / inv.mean()
 
 
 def joint_actions_per_agent(pi: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -127,7 +158,11 @@ class MOMATD3:
         """Sum over critics and objectives of squared TD error, mean over the batch."""
         y = self.td_target(b)
         q = self.critics(VectorCritics.inputs(b["obs"], b["actions"], b["w"]))  # [C, B, d]
-        return ((q - y.unsqueeze(0)) ** 2).sum(-1).mean(1).sum()
+        sq = (q - y.unsqueeze(0)) ** 2
+        weights = objective_weights(b["reward"], self.cfg.objective_norm)
+        if weights is not None:
+            sq = sq * weights
+        return sq.sum(-1).mean(1).sum()
 
     def per_agent_actor_losses(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """[n]: -mean_B w.Q1(o, (a_-i from buffer, pi_i(o_i, w)), w); the n critic calls in one batch."""
@@ -150,6 +185,8 @@ class MOMATD3:
             torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), tau)
 
     def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+        if self.cfg.preference_relabel > 0:
+            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator)
         self.critic_opt.zero_grad(set_to_none=True)
         loss_c = self.critic_loss(b)
         loss_c.backward()
