@@ -1,0 +1,56 @@
+"""moma-render: a GIF of a bundle's team at fixed preferences, side by side (MuJoCo offscreen rendering)."""
+from __future__ import annotations
+
+import argparse
+
+from ..errors import MomaError
+from .common import run_cli
+
+
+def parse_omega(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise MomaError(f"--omega {text!r}: expected comma-separated numbers such as 1,0") from None
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-render", description=__doc__,
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("bundle", help="bundle directory (moma-export --out)")
+    p.add_argument("--omega", action="append", type=parse_omega, help="a preference, repeatable (default: the two extremes)")
+    p.add_argument("--steps", type=int, default=200, help="control steps per panel")
+    p.add_argument("--width", type=int, default=320, help="panel width in pixels")
+    p.add_argument("--height", type=int, default=240, help="panel height in pixels")
+    p.add_argument("--fps", type=int, default=20, help="GIF frame rate (HalfCheetah's control rate is 20 Hz)")
+    p.add_argument("--out", required=True, help="GIF path")
+    args = p.parse_args(argv)
+    for name in ("steps", "width", "height", "fps"):
+        if getattr(args, name) <= 0:
+            raise MomaError(f"--{name} must be > 0")
+    from ..bundle import read_manifest
+    from ..preferences import validate
+    from ..render import rollout_frames, side_by_side_gif
+
+    objectives = tuple(read_manifest(args.bundle)["objectives"])
+    d = len(objectives)
+    omegas = args.omega or [[1.0] + [0.0] * (d - 1), [0.0] * (d - 1) + [1.0]]
+    panels = []
+    for omega in omegas:
+        w = validate(omega, d)
+        frames, rewards = rollout_frames(args.bundle, w, args.steps, args.width, args.height)
+        title = "omega=(" + ", ".join(f"{x:.2g}" for x in w) + ")"
+        panels.append((title, frames, rewards))
+        print(f"{title}: {len(frames)} frames, return over them " + ", ".join(
+            f"{o} {v:.1f}" for o, v in zip(objectives, rewards.sum(0))))
+    out = side_by_side_gif(panels, objectives, args.out, fps=args.fps)
+    print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    return 0
+
+
+def cli() -> None:
+    run_cli("moma-render", main)
+
+
+if __name__ == "__main__":
+    cli()
