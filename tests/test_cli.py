@@ -40,3 +40,29 @@ def test_train_refuses_to_overwrite_a_run(tmp_path):
             "--eval-episodes", "1", "--max-episode-steps", "10", "--out", tmp_path / "r", "--no-progress"]
     assert run_cli("moma-train", *args).returncode == 0
     assert_one_line_error(run_cli("moma-train", *args), "pass --resume")
+    # the run exports to a bundle with its training card
+    out = run_cli("moma-export", tmp_path / "r", "--out", tmp_path / "b")
+    assert out.returncode == 0, out.stderr
+    card = (tmp_path / "b" / "TRAINING.md").read_text()
+    assert "--steps 30 --seed 0" in card and "--batch-size 8 --learning-starts 10" in card and "| 30 |" in card
+
+
+def test_training_card_command_reproduces_the_run_config(tmp_path):
+    import dataclasses
+    import shlex
+
+    from moma_ac.algos import make_config
+    from moma_ac.card import training_card, training_command
+    from moma_ac.cli.train import build_parser
+    from moma_ac.training import RunConfig
+
+    cfg = {"run": dataclasses.asdict(RunConfig(task="Hopper-3x1", steps=1234, seed=7, threads=1, out="runs/x")),
+           "algo_config": make_config("moma-td3", preference_relabel=0.5, hidden=(64, 32)).to_dict()}
+    cmd = training_command(cfg)
+    args = vars(build_parser().parse_args(shlex.split(cmd)[1:]))
+    assert {k: args[k] for k in cfg["run"]} == cfg["run"]
+    assert args["preference_relabel"] == 0.5 and args["hidden"] == [64, 32]
+    assert args["learning_rate"] is None  # defaults are left out of the command
+    card = training_card(cfg, [{"step": 1000, "eum": 1.0, "hv": 2e6, "cardinality": 3, "wall_s": 9.0}],
+                         {"eum": 1.0, "hv": 2e6, "cardinality": 3, "sparsity": 0.5, "step": 1234}, "bundles/x", "runs/x")
+    assert cmd in card and "moma-export runs/x --out bundles/x --evaluate" in card and "| 1000 | 1.0 |" in card

@@ -60,6 +60,9 @@ def main(argv=None) -> int:
         front = cs.front.tolist()
     out = bundle.export(actor, spec, args.out, algorithm=cfg["run"]["algo"], steps=state["step"],
                         seed=cfg["run"]["seed"], config=cfg["algo_config"], metrics=metrics, front=front)
+    from ..card import training_card
+    from ..io import atomic_write_text
+    atomic_write_text(out / "TRAINING.md", training_card(cfg, state.get("rows", []), metrics, args.out, args.run))
     if args.evaluate:
         atomic_write_json(out / "metrics.json", {**metrics, "task_id": spec.task_id, "front": front,
                                                  "returns": cs.returns.tolist()})

@@ -1,0 +1,46 @@
+"""The training card written next to an exported bundle (TRAINING.md): how to reproduce the run that
+produced it, and what it measured along the way. Built from the run's config.json and evaluations."""
+from __future__ import annotations
+
+import dataclasses
+
+from .algos import make_config
+
+
+def training_command(cfg: dict) -> str:
+    """The moma-train command of a run's config.json: every setting that differs from the defaults."""
+    from .training import RunConfig
+
+    run = cfg["run"]
+    args = [f"--task {run['task']}", f"--algo {run['algo']}", f"--steps {run['steps']}", f"--seed {run['seed']}"]
+    for f in dataclasses.fields(RunConfig):
+        if f.name not in ("task", "algo", "steps", "seed", "out") and run.get(f.name, f.default) != f.default:
+            args.append(f"--{f.name.replace('_', '-')} {run[f.name]}")
+    defaults = make_config("moma-td3" if run["algo"] == "outer-td3" else run["algo"]).to_dict()
+    for k, v in cfg["algo_config"].items():
+        if k in defaults and (list(v) if isinstance(v, (list, tuple)) else v) != (
+                list(defaults[k]) if isinstance(defaults[k], (list, tuple)) else defaults[k]):
+            args.append(f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, (list, tuple)) else v}")
+    args.append(f"--out {run['out']}")
+    return "moma-train " + " ".join(args)
+
+
+def training_card(cfg: dict, rows: list[dict], metrics: dict, bundle_out: str, run_dir: str) -> str:
+    run = cfg["run"]
+    lines = [f"# {run['task']} {run['algo']} bundle (seed {run['seed']}, step {metrics.get('step', '?')})", "",
+             "Reproduce (from the repository root, after `scripts/setup.sh`):", "",
+             f"    {training_command(cfg)}",
+             f"    moma-export {run_dir} --out {bundle_out} --evaluate", "",
+             "Hyperparameters (the run's config.json):", "",
+             "| parameter | value |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in cfg["algo_config"].items()]
+    if rows:
+        lines += ["", f"Evaluations during training ({run['eval_weights']} omegas x {run['eval_episodes']} episodes):", "",
+                  "| step | EUM | HV | cardinality | wall s |", "|---|---|---|---|---|"]
+        lines += [f"| {r['step']} | {r['eum']:.1f} | {r['hv']:.4g} | {r['cardinality']} | {r.get('wall_s', '')} |"
+                  for r in rows]
+    if metrics:
+        lines += ["", "This bundle (`metrics.json`, `front.png`; `moma-eval` reproduces them at `--threads "
+                  f"{metrics.get('eval_threads', 1)}`): EUM {metrics['eum']:.2f}, HV {metrics['hv']:.4g}, "
+                  f"cardinality {metrics['cardinality']}, sparsity {metrics['sparsity']:.4g}."]
+    return "\n".join(lines) + "\n"
