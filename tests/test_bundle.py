@@ -32,6 +32,21 @@ def test_single_observation_and_unpadded_input(actor_and_bundle, cheetah_spec):
     assert a.shape == (3,) and np.all(np.abs(a) <= 1)
 
 
+def test_node_step_path_equals_the_checked_call_bit_for_bit(actor_and_bundle, cheetah_spec):
+    _, path = actor_and_bundle
+    agent = bundle.load_agent(path, 0)
+    rng = np.random.default_rng(3)
+    for _ in range(20):  # repeated calls reuse the preallocated inputs: no state leaks between steps
+        obs = rng.normal(size=agent.input_obs_dim).astype(np.float32)
+        w = rng.dirichlet([1, 1]).astype(np.float32)
+        fast = agent.step(obs, w)
+        assert fast.dtype == np.float32 and fast.shape == (cheetah_spec.agents[0].act_dim,)
+        assert np.array_equal(fast, agent(obs, w))
+    first = agent.step(obs, w)
+    agent.step(np.zeros_like(obs), w)
+    assert np.array_equal(first, agent(obs, w))  # an answer is not overwritten by the next step
+
+
 def test_agent_file_holds_only_trunk_and_own_head(actor_and_bundle):
     from safetensors.torch import load_file
     _, path = actor_and_bundle

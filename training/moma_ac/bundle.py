@@ -9,7 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -108,6 +108,7 @@ class AgentPolicy:
     spec: AgentSpec
     trunk: torch.nn.Module
     head: torch.nn.Linear
+    _step_inputs: tuple[torch.Tensor, torch.Tensor] | None = field(default=None, repr=False, compare=False)
 
     @property
     def input_obs_dim(self) -> int:
@@ -119,6 +120,19 @@ class AgentPolicy:
 
     def torch_forward(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         return agent_action(self.trunk, self.head, obs, w)
+
+    def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
+        """The node's per-message hot path: one padded float32 observation [input_obs_dim] and omega [d]
+        already validated (ObservationDecoder, preferences.validate) -> action [act_dim] float32.
+        Same agent_action as __call__, hence the same bits; it only skips the input checks and
+        conversions, copies into preallocated tensors and runs under inference_mode (half the time)."""
+        if self._step_inputs is None:
+            self._step_inputs = (torch.zeros(1, self.input_obs_dim), torch.zeros(1, self.omega_dim))
+        obs_t, w_t = self._step_inputs
+        obs_t.numpy()[0] = obs_padded
+        w_t.numpy()[0] = omega_f32
+        with torch.inference_mode():
+            return agent_action(self.trunk, self.head, obs_t, w_t).numpy()[0]
 
     @torch.no_grad()
     def __call__(self, obs_i, omega) -> np.ndarray:

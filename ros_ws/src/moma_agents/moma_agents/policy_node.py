@@ -90,7 +90,7 @@ class PolicyNode(Node):
         out.header.stamp = msg.header.stamp
         out.header.frame_id = self.tag
         out.name = joints
-        out.effort = policy(obs, self.omega_f32).astype(np.float64)
+        out.effort = policy.step(obs, self.omega_f32).astype(np.float64)
         self.pub.publish(out)
 
     @property
