@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from array import array
 from collections import deque
 
 import numpy as np
@@ -53,6 +54,10 @@ class SimNode(Node):
             raise StartupError(str(e)) from None
         self.spec = self.env.spec
         self.encoders = [ObservationEncoder(a, *self.env.joint_addresses()) for a in self.spec.agents]
+        # messages built once and refilled every step (publish serialises synchronously): no per-step
+        # construction, and the constant joint names are set once
+        self.obs_msgs = [JointState(name=list(e.names)) for e in self.encoders]
+        self.clock_msg, self.reward_msg = Clock(), Float32MultiArray()
         n, ns = self.spec.n_agents, self.namespace
         self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
         for i in range(n):
@@ -115,21 +120,20 @@ class SimNode(Node):
         self.published_at = time.monotonic()
         qpos, qvel = self.env.raw_state()
         for i, encoder in enumerate(self.encoders):
-            msg = JointState()
+            msg = self.obs_msgs[i]
             graph.ns_to_stamp(self.stamp_ns, msg.header.stamp)
-            msg.name = encoder.names
             msg.position, msg.velocity = encoder.encode(qpos, qvel)
             self.obs_pubs[i].publish(msg)
-        clock = Clock()
-        graph.ns_to_stamp(self.stamp_ns, clock.clock)
-        self.clock_pub.publish(clock)
+        graph.ns_to_stamp(self.stamp_ns, self.clock_msg.clock)
+        self.clock_pub.publish(self.clock_msg)
 
     def step(self, actions: np.ndarray) -> None:
         _, reward, term, trunc = self.env.step_arrays(actions)
         self.total_steps += 1
         self.ep_steps += 1
         self.ep_return += reward
-        self.reward_pub.publish(Float32MultiArray(data=reward.astype(np.float32).tolist()))
+        self.reward_msg.data = array("f", reward.astype(np.float32).tobytes())
+        self.reward_pub.publish(self.reward_msg)
         t0, k = self.rate_window
         if k + 1 >= 100:
             self.step_rate = (k + 1) / max(time.monotonic() - t0, 1e-9)
