@@ -25,7 +25,7 @@ fi
 # ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
 site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
 ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' > "$site/moma_ros.pth"
-for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-announce moma_trainer.announce" \
+for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-record moma_bringup.record" "moma-announce moma_trainer.announce" \
             "moma-trainer-node moma_trainer.trainer_node"; do
   set -- $tool
   printf '#!/bin/sh\nexec "$(dirname "$0")/python" -m %s "$@"\n' "$2" > ".venv/bin/$1"

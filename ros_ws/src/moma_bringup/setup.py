@@ -19,5 +19,6 @@ setup(
     maintainer_email="dev@moma.local",
     description="Stack launcher, preference tool and launch files of the MOMA stack",
     license="Apache-2.0",
-    entry_points={"console_scripts": ["stack = moma_bringup.stack:main", "pref = moma_bringup.pref:main"]},
+    entry_points={"console_scripts": ["stack = moma_bringup.stack:main", "pref = moma_bringup.pref:main",
+                                      "record = moma_bringup.record:main"]},
 )

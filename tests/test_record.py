@@ -1,0 +1,64 @@
+"""moma-record: an MCAP file of a live stack, in rosbag2's layout, decoded back by mcap-ros2-support."""
+import json
+import signal
+import sys
+import time
+
+from mcap.reader import make_reader
+from mcap_ros2.reader import read_ros2_messages
+
+from ros_graph import policy_cmd, sim_cmd
+from moma_bringup.record import message_definition
+
+
+def wait_graph(predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+        time.sleep(0.05)  # polling a graph query, not synchronising on a guess
+
+
+def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    out = tmp_path / "run.mcap"
+    rec = procs.start("record", [sys.executable, "-m", "moma_bringup.record", "--out", str(out)])
+    sim = procs.start("sim", sim_cmd(episodes=1, max_episode_steps=40, seed=2))
+    obs0, act1 = lis.graph.observation_topic("/moma", 0), lis.graph.action_topic("/moma", 1)
+    # agents start once the recorder subscribed (sim + listener + recorder on each action topic)
+    wait_graph(lambda: lis.node.count_subscribers(act1) >= 3 and lis.node.count_subscribers(obs0) >= 1, 30,
+               "the recorder's subscriptions")
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[0.6, 0.4]))
+    lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
+    assert sim.wait(timeout=20) == 0  # the sim has published everything; the recorder drains what is in flight
+    rec.send_signal(signal.SIGINT)
+    assert rec.wait(timeout=20) == 0, procs.log("record")
+    assert out.is_file() and not out.with_name("run.mcap.partial").exists()
+
+    with open(out, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    by_topic = {}
+    for m in read_ros2_messages(str(out)):
+        by_topic.setdefault(m.channel.topic, []).append(m.ros_msg)
+    assert {obs0, act1, "/moma/reward", "/moma/episode", "/clock", "/diagnostics"} <= set(by_topic)
+    stamps = {o.header.stamp.sec * 10**9 + o.header.stamp.nanosec for o in by_topic[obs0]}
+    assert len(stamps) == 40  # every step's observation (start-up re-sends share stamp 0)
+    actions = by_topic[act1]
+    assert len({a.header.stamp.nanosec + a.header.stamp.sec * 10**9 for a in actions}) == 40
+    assert list(actions[-1].name) == ["fthigh", "fshin", "ffoot"] and len(actions[-1].effort) == 3
+    assert all(abs(e) <= 1 for a in actions for e in a.effort)
+    episode = json.loads(by_topic["/moma/episode"][0].data)
+    assert episode["steps"] == 40 and episode["return"] == lis.episodes[0]["return"]
+    assert len(by_topic["/moma/reward"]) == 40
+
+
+def test_message_definition_lists_each_dependency_once():
+    text = message_definition("diagnostic_msgs/msg/DiagnosticArray")
+    deps = [l for l in text.splitlines() if l.startswith("MSG: ")]
+    assert deps == ["MSG: std_msgs/Header", "MSG: builtin_interfaces/Time", "MSG: diagnostic_msgs/DiagnosticStatus",
+                    "MSG: diagnostic_msgs/KeyValue"]
+    assert text.count("=" * 80) == len(deps)
