@@ -1,8 +1,10 @@
 """Demo: the ROS stack on a bundle (lockstep, one process per agent), omega switched at runtime through
 the preference topic; prints each episode's vector return and plots the live episodes on the bundle's
-offline Pareto front.  python scripts/demo_live.py BUNDLE EPISODES_PER_OMEGA STEPS PNG"""
+offline Pareto front; optionally records every topic to an MCAP file.
+    python scripts/demo_live.py BUNDLE EPISODES_PER_OMEGA STEPS PNG [MCAP]"""
 import json
 import os
+import signal
 import subprocess
 import sys
 
@@ -16,9 +18,13 @@ from moma_ac.plotting import plot_front
 from moma_common import graph
 
 path, per_omega, steps, png = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
+mcap = sys.argv[5] if len(sys.argv) > 5 else None
 manifest = bundles.read_manifest(path)
 omegas = [(0.9, 0.1), (0.1, 0.9)]
 env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "42"), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+recorder = None
+if mcap:  # started first, so it subscribes before the first step
+    recorder = subprocess.Popen([sys.executable, "-m", "moma_bringup.record", "--out", mcap], env=env)
 stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", manifest["task_id"],
                           "--bundle", path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
                           "--preference", *map(str, omegas[0])], env=env, stdout=subprocess.DEVNULL)
@@ -44,6 +50,9 @@ try:
                 print(f"--> published omega {omegas[1]} on {graph.preference_topic('/moma')}", flush=True)
 finally:
     stack.wait(timeout=60)
+    if recorder is not None:
+        recorder.send_signal(signal.SIGINT)  # it drains what is in flight, then finishes the file
+        recorder.wait(timeout=30)
     node.destroy_node()
     rclpy.try_shutdown()
 front = np.array(manifest.get("front") or live)

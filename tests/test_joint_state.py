@@ -4,8 +4,8 @@ import pytest
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import (ObservationDecoder, ObservationEncoder, observation_fields, preference_tag,
-                                 validate_action)
+from moma_ac.joint_state import (ObservationDecoder, ObservationEncoder, observation_fields, parse_preference_tag,
+                                 preference_tag, validate_action)
 
 
 @pytest.mark.parametrize("task", ["HalfCheetah-2x3", "HalfCheetah-6x1", "Hopper-3x1", "Walker2d-2x3"])
@@ -70,3 +70,8 @@ def test_validate_action():
 def test_preference_tag_is_stable():
     assert preference_tag(np.array([0.9, 0.1])) == preference_tag(np.array([0.9, 0.1], dtype=np.float32))
     assert preference_tag([0.25, 0.75]) == "omega=0.25,0.75"
+
+
+def test_parse_preference_tag_inverts_the_tag():
+    assert parse_preference_tag(preference_tag(np.array([0.9, 0.1]))) == [0.9, 0.1]
+    assert parse_preference_tag("") is None and parse_preference_tag("omega=a,b") is None

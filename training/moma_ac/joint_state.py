@@ -95,3 +95,13 @@ def preference_tag(omega: np.ndarray) -> str:
     """The text an agent writes into its action's header.frame_id: the normalised omega it acted with.
     Every agent formats the same validated omega identically, so the sim can check they agree."""
     return "omega=" + ",".join(f"{float(x):.9g}" for x in np.asarray(omega, dtype=np.float32))
+
+
+def parse_preference_tag(tag: str) -> list[float] | None:
+    """Inverse of preference_tag (rounded to 6 digits for reports); None for anything else."""
+    if not tag.startswith("omega="):
+        return None
+    try:
+        return [round(float(x), 6) for x in tag[len("omega="):].split(",")]
+    except ValueError:
+        return None

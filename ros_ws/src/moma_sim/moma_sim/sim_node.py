@@ -24,7 +24,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationEncoder, validate_action
+from moma_ac.joint_state import ObservationEncoder, parse_preference_tag, validate_action
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.spin import StartupError, run_node
@@ -74,6 +74,7 @@ class SimNode(Node):
         self.done = Future()
         self.paused, self.episode, self.total_steps, self.preference = False, 0, 0, None
         self.answered_once = [False] * n
+        self.last_tags = [""] * n  # header.frame_id of each agent's latest valid action
         self.tolerated_tags = frozenset()
         self.actions = np.zeros((n, self.spec.act_dim))
         self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
@@ -96,14 +97,17 @@ class SimNode(Node):
         self.publish_observations()
 
     def finish_episode(self, terminated: bool, reason: str = "") -> None:
+        tags = set(self.last_tags)
+        # the omega the agents acted with (their action tags) when they agree; else the topic's latest
+        acting = parse_preference_tag(tags.pop()) if len(tags) == 1 else None
         summary = {"episode": self.episode, "seed": self.seed + self.episode, "steps": self.ep_steps,
-                   "return": self.ep_return.tolist(), "terminated": terminated, "preference": self.preference,
+                   "return": self.ep_return.tolist(), "terminated": terminated, "preference": acting or self.preference,
                    "deadline_misses": self.ep_misses, "mode": self.mode, "task": self.task}
         if reason:
             summary["reason"] = reason
         self.episode_pub.publish(String(data=json.dumps(summary)))
         self.get_logger().info(f"episode {self.episode}: return {np.round(self.ep_return, 2).tolist()} "
-                               f"in {self.ep_steps} steps (preference {self.preference})")
+                               f"in {self.ep_steps} steps (preference {summary['preference']})")
         self.episode += 1
         if self.episodes and self.episode >= self.episodes:
             self.episode_pub.wait_for_all_acked(Duration(seconds=2.0))  # deliver the summary before exiting
@@ -153,6 +157,7 @@ class SimNode(Node):
             self.counters[i].count("rejected_actions")
             self.get_logger().warn(f"agent_{i}: action rejected: {e}", throttle_duration_sec=1.0)
             return
+        self.last_tags[i] = msg.header.frame_id
         if self.mode == "realtime":
             self.actions[i, : len(torques)], self.action_time[i] = torques, time.monotonic()
             return
