@@ -111,17 +111,22 @@ class Recorder:
                 continue
             type_name = types[0]
             pkg, _, name = type_name.partition("/msg/")
-            msg_type = getattr(importlib.import_module(f"{pkg}.msg"), name)
-            if type_name not in self.schemas:
-                self.schemas[type_name] = self.writer.register_schema(
+            try:
+                msg_type = getattr(importlib.import_module(f"{pkg}.msg"), name)
+                schema = self.schemas.get(type_name) or self.writer.register_schema(
                     name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
+            except (ImportError, AttributeError, OSError) as e:  # a type this environment cannot describe
+                self.channels[topic] = -1
+                self.node.get_logger().warn(f"not recording {topic} ({type_name}): {e}")
+                continue
+            self.schemas[type_name] = schema
             channel = self.writer.register_channel(topic=topic, message_encoding="cdr",
                                                    schema_id=self.schemas[type_name])
             self.channels[topic], self.counts[topic] = channel, 0
             self._subs.append(self.node.create_subscription(
                 msg_type, topic, lambda data, t=topic: self.write(t, data), _qos_for(topic, self.namespace), raw=True))
 
-    def write(self, topic: str, data: bytes) -> None:
+    def write(self, topic: str, data: bytes) -> None:  # data: the serialized CDR bytes as received
         now = time.time_ns()
         self.writer.add_message(channel_id=self.channels[topic], log_time=now, publish_time=now, data=data,
                                 sequence=self.counts[topic])
