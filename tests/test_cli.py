@@ -45,6 +45,8 @@ def test_train_refuses_to_overwrite_a_run(tmp_path):
     assert out.returncode == 0, out.stderr
     card = (tmp_path / "b" / "TRAINING.md").read_text()
     assert "--steps 30 --seed 0" in card and "--batch-size 8 --learning-starts 10" in card and "| 30 |" in card
+    # its evaluation (10-step episodes) is not moma-eval's protocol: it is not recorded as the bundle's metrics.json
+    assert not (tmp_path / "b" / "metrics.json").exists()
 
 
 def test_training_card_command_reproduces_the_run_config(tmp_path):

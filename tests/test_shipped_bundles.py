@@ -18,7 +18,8 @@ def test_the_halfcheetah_bundle_is_shipped():
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_moma_eval_reproduces_recorded_metrics(bundle, tmp_path):
     recorded = json.loads((bundle / "metrics.json").read_text())
-    out = run_cli("moma-eval", bundle, "--threads", "1", "--json", tmp_path / "m.json", "--png", tmp_path / "f.png",
+    threads = str(recorded.get("eval_threads") or 1)  # the thread count it was measured at (bit-stable per count)
+    out = run_cli("moma-eval", bundle, "--threads", threads, "--json", tmp_path / "m.json", "--png", tmp_path / "f.png",
                   timeout=900)
     assert out.returncode == 0, out.stderr
     got = json.loads((tmp_path / "m.json").read_text())

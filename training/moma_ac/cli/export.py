@@ -37,7 +37,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="bundle directory to write (replaced atomically)")
     p.add_argument("--evaluate", action="store_true",
                    help="evaluate the exported weights (100 omegas x 5 episodes, 1 thread) and record those metrics, "
-                        "metrics.json and front.png in the bundle (default: the run's last evaluation)")
+                        "metrics.json and front.png in the bundle (default: the run's last evaluation; its "
+                        "metrics.json and front.png when it used that protocol at the exported step)")
     args = p.parse_args(argv)
     actor, spec, cfg, state = load_run_actor(Path(args.run))
     last = state["rows"][-1] if state.get("rows") else {}
@@ -48,27 +49,35 @@ def main(argv=None) -> int:
     from ..io import ensure_writable_dir
     ensure_writable_dir(Path(args.out).resolve().parent)
     front = last.get("front", [])
+    run = cfg["run"]
+    full_protocol = (run["eval_weights"], run["eval_episodes"], run["max_episode_steps"]) == (100, 5, 1000)
+    # the run's own evaluation stands for the bundle's when it is moma-eval's protocol at the exported step
+    returns = last.get("returns") if full_protocol and last.get("step") == state["step"] else None
+    if returns is not None:
+        metrics["eval_threads"] = cfg["run"]["threads"]  # moma-eval --threads N reproduces it bit for bit
     if args.evaluate:
         import torch
 
         from ..evaluation import EVAL_SEED, evaluate
-        from ..plotting import plot_front
         from ..training import actor_policy
         torch.set_num_threads(1)  # what `moma-eval --threads 1` reproduces bit for bit
         cs = evaluate(actor_policy(actor), spec.task_id, 100, 5, seed=EVAL_SEED)
         metrics = {**cs.metrics(), "step": state["step"], "eval_weights": 100, "eval_episodes": 5, "eval_threads": 1}
-        front = cs.front.tolist()
+        front, returns = cs.front.tolist(), cs.returns.tolist()
     out = bundle.export(actor, spec, args.out, algorithm=cfg["run"]["algo"], steps=state["step"],
                         seed=cfg["run"]["seed"], config=cfg["algo_config"], metrics=metrics, front=front)
     from ..card import training_card
     from ..io import atomic_write_text
     atomic_write_text(out / "TRAINING.md", training_card(cfg, state.get("rows", []), metrics, args.out, args.run))
-    if args.evaluate:
-        atomic_write_json(out / "metrics.json", {**metrics, "task_id": spec.task_id, "front": front,
-                                                 "returns": cs.returns.tolist()})
-        plot_front(cs.returns, cs.front, spec.objectives, out / "front.png",
+    if returns is not None:
+        import numpy as np
+
+        from ..plotting import plot_front
+        atomic_write_json(out / "metrics.json", {**metrics, "task_id": spec.task_id, "front": front, "returns": returns})
+        plot_front(np.asarray(returns), np.asarray(front), spec.objectives, out / "front.png",
                    title=f"{spec.task_id} {cfg['run']['algo']} bundle, step {state['step']}")
-        print(f"evaluated: EUM={metrics['eum']:.2f} HV={metrics['hv']:.4g} cardinality={metrics['cardinality']}")
+        print(f"{'evaluated' if args.evaluate else 'recorded the run evaluation at this step'}: "
+              f"EUM={metrics['eum']:.2f} HV={metrics['hv']:.4g} cardinality={metrics['cardinality']}")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
     return 0
 
