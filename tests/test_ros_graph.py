@@ -69,7 +69,7 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
     procs.start("sim", sim_cmd(episodes=1, max_episode_steps=1000))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
-    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 60, "100 steps")
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
     lis.publish_preference([0.0, 2.0])  # normalised to (0, 1)
     lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("omega") == "[0.0, 1.0]"
                              for i in range(2)), 10, "omega (0, 1) in force on both agents")
@@ -126,7 +126,7 @@ def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_
     procs.start("sim", sim_cmd(episodes=1, max_episode_steps=800))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
-    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 60, "100 steps")
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
     lis.publish_bundle(wrong)  # refused: other task; the old weights keep running
     lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_bundles") == "1"
                              for i in range(2)), 10, "the Hopper bundle refused")
