@@ -11,8 +11,10 @@ from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
 SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json").is_file())
 
 
-def test_the_halfcheetah_bundle_is_shipped():
-    assert REPO / "bundles" / "HalfCheetah-2x3" in SHIPPED
+def test_the_three_bundles_are_shipped_with_their_records():
+    assert [p.name for p in SHIPPED] == ["HalfCheetah-2x3", "Hopper-3x1", "Walker2d-2x3"]
+    for b in SHIPPED:
+        assert (b / "metrics.json").is_file() and (b / "front.png").is_file() and (b / "TRAINING.md").is_file(), b
 
 
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
