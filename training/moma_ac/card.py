@@ -17,9 +17,9 @@ def training_command(cfg: dict) -> str:
         if f.name not in ("task", "algo", "steps", "seed", "out") and run.get(f.name, f.default) != f.default:
             args.append(f"--{f.name.replace('_', '-')} {run[f.name]}")
     defaults = make_config("moma-td3" if run["algo"] == "outer-td3" else run["algo"]).to_dict()
+    as_list = lambda v: list(v) if isinstance(v, (list, tuple)) else v  # config.json holds tuples as lists
     for k, v in cfg["algo_config"].items():
-        if k in defaults and (list(v) if isinstance(v, (list, tuple)) else v) != (
-                list(defaults[k]) if isinstance(defaults[k], (list, tuple)) else defaults[k]):
+        if k in defaults and as_list(v) != as_list(defaults[k]):
             args.append(f"--{k.replace('_', '-')} {' '.join(map(str, v)) if isinstance(v, (list, tuple)) else v}")
     args.append(f"--out {run['out']}")
     return "moma-train " + " ".join(args)

@@ -11,20 +11,24 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import testbed  # noqa: E402
-from .bundle import load_team, read_manifest, team_policy  # noqa: E402
+from .bundle import load_team, team_policy  # noqa: E402
 from .errors import MomaError  # noqa: E402
 from .evaluation import EVAL_SEED  # noqa: E402
 from .io import atomic_write_bytes  # noqa: E402
 
 
-def rollout_frames(bundle: str | Path, omega, steps: int, width: int = 320, height: int = 240,
+def bundle_policy(bundle: str | Path):
+    """(manifest, team policy) of a bundle, loaded once for all the panels."""
+    agents = load_team(bundle)
+    return agents[0].manifest, team_policy(agents)
+
+
+def rollout_frames(task_id: str, policy, omega, steps: int, width: int = 320, height: int = 240,
                    seed: int = EVAL_SEED) -> tuple[list[np.ndarray], np.ndarray]:
-    """Deterministic episode of the bundle's team at `omega` (the first evaluation seed), one RGB frame
+    """Deterministic episode of a team policy at `omega` (the first evaluation seed), one RGB frame
     per control step from a camera tracking the torso. Returns (frames, per-step vector rewards [T, d])."""
     import mujoco
 
-    task_id = read_manifest(bundle)["task_id"]
-    policy = team_policy(load_team(bundle))
     env = testbed.make(task_id)
     model, data = env.gym_env.unwrapped.model, env.gym_env.unwrapped.data
     try:

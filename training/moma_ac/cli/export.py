@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     # the run's own evaluation stands for the bundle's when it is moma-eval's protocol at the exported step
     returns = last.get("returns") if full_protocol and last.get("step") == state["step"] else None
     if returns is not None:
-        metrics["eval_threads"] = cfg["run"]["threads"]  # moma-eval --threads N reproduces it bit for bit
+        metrics["eval_threads"] = run["threads"]  # moma-eval --threads N reproduces it bit for bit
     if args.evaluate:
         import torch
 

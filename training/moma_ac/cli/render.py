@@ -28,17 +28,17 @@ def main(argv=None) -> int:
     for name in ("steps", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise MomaError(f"--{name} must be > 0")
-    from ..bundle import read_manifest
     from ..preferences import validate
-    from ..render import rollout_frames, side_by_side_gif
+    from ..render import bundle_policy, rollout_frames, side_by_side_gif
 
-    objectives = tuple(read_manifest(args.bundle)["objectives"])
+    manifest, policy = bundle_policy(args.bundle)
+    task_id, objectives = manifest["task_id"], tuple(manifest["objectives"])
     d = len(objectives)
     omegas = args.omega or [[1.0] + [0.0] * (d - 1), [0.0] * (d - 1) + [1.0]]
     panels = []
     for omega in omegas:
         w = validate(omega, d)
-        frames, rewards = rollout_frames(args.bundle, w, args.steps, args.width, args.height)
+        frames, rewards = rollout_frames(task_id, policy, w, args.steps, args.width, args.height)
         title = "omega=(" + ", ".join(f"{x:.2g}" for x in w) + ")"
         panels.append((title, frames, rewards))
         print(f"{title}: {len(frames)} frames, return over them " + ", ".join(
