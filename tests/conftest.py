@@ -7,6 +7,9 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+# The in-process tests use small networks, which a second thread does not speed up; and OpenMP's
+# spinning threads make a 2-thread update ~100x slower when the other core is busy (measured).
+torch.set_num_threads(1)
 
 
 def run_cli(*args, timeout=300, **kw):

@@ -187,3 +187,38 @@ def test_replay_buffer_wraps_and_round_trips():
     other = ReplayBuffer(5, 2, 3, 1, 2)
     other.load_state_dict(buf.state_dict())
     assert np.array_equal(other.obs, buf.obs) and other.pos == buf.pos
+
+
+def test_bf16_update_runs_hidden_layers_in_bf16_and_keeps_outputs_fp32():
+    algo = small(update_precision="bfloat16")
+    b = random_batch(3, 5, 2, 2, B=64)
+    seen = []
+    hook = torch.nn.modules.module.register_module_forward_hook(lambda m, i, o: seen.append((type(m).__name__, o.dtype)))
+    try:
+        with algo.precision():
+            q = algo.critics(algo.critics.inputs(b["obs"], b["actions"], b["w"]))
+            pi = algo.actor(b["obs"], b["w"])
+    finally:
+        hook.remove()
+    assert q.dtype == pi.dtype == torch.float32  # Q values and actions leave the networks in fp32
+    assert ("Linear", torch.bfloat16) in seen  # the actor trunk's matmuls ran in bf16
+    assert all(p.dtype == torch.float32 for p in (*algo.actor.parameters(), *algo.critics.parameters()))
+    for _ in range(2):
+        out = algo.update(b)
+    assert np.isfinite(out["critic_loss"]) and np.isfinite(out["actor_loss"])
+    with pytest.raises(MomaError, match="update_precision"):
+        make_config("moma-td3", update_precision="float16")
+
+
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_critic_regression_converges_in_both_precisions(precision):
+    """Terminal transitions with a fixed reward vector: the critics must learn it in bf16 as in fp32."""
+    algo = small(update_precision=precision, policy_frequency=10**9, learning_rate=3e-3)
+    b = random_batch(3, 5, 2, 2, B=128)
+    b["reward"] = torch.tensor([300.0, -4.0]).expand(128, 2).clone()
+    b["terminated"] = torch.ones(128)
+    for _ in range(1500):
+        algo.update(b)
+    q = algo.critics(algo.critics.inputs(b["obs"], b["actions"], b["w"]))  # fp32 evaluation
+    err = (q - b["reward"]).abs().mean((0, 1))
+    assert err[0] < 3.0 and err[1] < 0.2, err  # 1% and 5%; an unlearnt critic is off by 300 and 4

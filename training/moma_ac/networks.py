@@ -7,6 +7,12 @@ import torch
 import torch.nn as nn
 
 
+def fp32_outputs():
+    """Output layers stay fp32 under a bf16 autocast: Q values of hundreds and actions near tanh's
+    saturation need more than bf16's 8 mantissa bits; the hidden layers are where the FLOPs are."""
+    return torch.autocast("cpu", enabled=False)
+
+
 def mlp_trunk(in_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
     layers, last = [], in_dim
     for h in hidden:
@@ -43,8 +49,10 @@ class MultiHeadActor(nn.Module):
         B, n, _ = obs.shape
         x = self.trunk(torch.cat([obs, w.unsqueeze(1).expand(B, n, w.shape[-1])], dim=-1))  # one trunk call
         out = obs.new_zeros(B, n, self.act_dim)
-        for i, head in enumerate(self.heads):  # n <= 6 small GEMMs
-            out[:, i, : self.act_dims[i]] = torch.tanh(head(x[:, i]))
+        with fp32_outputs():
+            x = x.float()
+            for i, head in enumerate(self.heads):  # n <= 6 small GEMMs
+                out[:, i, : self.act_dims[i]] = torch.tanh(head(x[:, i]))
         return out
 
     def agent_modules(self, i: int) -> tuple[nn.Module, nn.Linear]:
@@ -90,4 +98,5 @@ class VectorCritics(nn.Module):
         h = x.unsqueeze(0).expand(k, *x.shape)
         for layer in self.layers:
             h = torch.relu(torch.baddbmm(layer.bias[:k], h, layer.weight[:k]))
-        return torch.baddbmm(self.out.bias[:k], h, self.out.weight[:k])
+        with fp32_outputs():
+            return torch.baddbmm(self.out.bias[:k], h.float(), self.out.weight[:k])

@@ -20,6 +20,7 @@ from ..networks import MultiHeadActor, VectorCritics
 
 
 OBJECTIVE_NORMS = ("none", "reward-std")
+UPDATE_PRECISIONS = ("float32", "bfloat16")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -52,6 +53,8 @@ class TD3Config:
     """fraction of each minibatch whose stored omega is replaced by a fresh uniform one (0 = the paper)"""
     objective_norm: str = "none"
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
+    update_precision: str = "float32"
+    """float32, or bfloat16: hidden-layer matmuls of the update under CPU autocast (AMX); output layers, losses, Adam in fp32"""
 
     def __post_init__(self):
         checks = {
@@ -63,6 +66,7 @@ class TD3Config:
             "learning_starts": self.learning_starts >= 0, "n_critics": self.n_critics in (1, 2),
             "preference_relabel": 0 <= self.preference_relabel <= 1,
             "objective_norm": self.objective_norm in OBJECTIVE_NORMS,
+            "update_precision": self.update_precision in UPDATE_PRECISIONS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -132,8 +136,9 @@ class MOMATD3:
         self.actor_target, self.critics_target = copy.deepcopy(self.actor), copy.deepcopy(self.critics)
         for p in (*self.actor_target.parameters(), *self.critics_target.parameters()):
             p.requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate)
-        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.learning_rate)
+        # fused: one kernel over all parameters instead of per-tensor ops (the same Adam)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, fused=True)
+        self.critic_opt = torch.optim.Adam(self.critics.parameters(), lr=config.learning_rate, fused=True)
         # padded action slots stay zero everywhere (noise included)
         mask = torch.zeros(self.n_agents, self.actor.act_dim)
         for i, a in enumerate(act_dims):
@@ -184,18 +189,24 @@ class MOMATD3:
         for net, tgt in ((self.actor, self.actor_target), (self.critics, self.critics_target)):
             torch._foreach_lerp_(list(tgt.parameters()), list(net.parameters()), tau)
 
+    def precision(self):
+        """Context of the update's forward passes: bf16 autocast when configured (backward follows it)."""
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.update_precision == "bfloat16")
+
     def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         if self.cfg.preference_relabel > 0:
             b = relabel_preferences(b, self.cfg.preference_relabel, self.generator)
         self.critic_opt.zero_grad(set_to_none=True)
-        loss_c = self.critic_loss(b)
+        with self.precision():
+            loss_c = self.critic_loss(b)
         loss_c.backward()
         self.critic_opt.step()
         self.n_updates += 1
         out = {"critic_loss": loss_c.item()}
         if self.n_updates % self.cfg.policy_frequency == 0:
             params = list(self.actor.parameters())
-            loss_a = self.actor_loss(b)
+            with self.precision():
+                loss_a = self.actor_loss(b)
             # grads for the actor only: the critic's weight grads are never computed
             for p, g in zip(params, torch.autograd.grad(loss_a, params)):
                 p.grad = g
