@@ -67,8 +67,10 @@ class PolicyNode(Node):
                                f"omega {self.omega.round(4).tolist()}")
 
     def _set_policy(self, policy: bundles.AgentPolicy) -> None:
-        # one assignment swaps everything the observation callback uses: atomic between two steps
-        self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), list(policy.spec.actuated_joints))
+        # one assignment swaps everything the observation callback uses: atomic between two steps. The
+        # answer message is built once and refilled (publish serialises synchronously), names set once
+        answer = JointState(name=list(policy.spec.actuated_joints))
+        self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), answer)
         self.policy = policy
 
     def on_observation(self, msg: JointState) -> None:
@@ -78,7 +80,7 @@ class PolicyNode(Node):
         if stamp < self.last_stamp and stamp != 0:
             self.counters.count("rejected_stale_observations")
             return
-        policy, decoder, joints = self.active
+        policy, decoder, out = self.active
         try:
             obs = decoder.decode(msg.name, msg.position, msg.velocity)
         except MomaError as e:
@@ -86,10 +88,8 @@ class PolicyNode(Node):
             self.get_logger().warn(f"observation rejected: {e}", throttle_duration_sec=1.0)
             return
         self.last_stamp = stamp
-        out = JointState()
         out.header.stamp = msg.header.stamp
         out.header.frame_id = self.tag
-        out.name = joints
         out.effort = policy.step(obs, self.omega_f32).astype(np.float64)
         self.pub.publish(out)
 
