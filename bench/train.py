@@ -20,6 +20,8 @@ def main() -> None:
     p.add_argument("--episode-steps", type=int, default=200)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--workers", type=int, default=2, help="processes of the parallel evaluation")
+    p.add_argument("--precisions", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"],
+                   help="update precisions of the moma-train loop (--update-precision)")
     args = p.parse_args()
     import torch
 
@@ -28,16 +30,19 @@ def main() -> None:
     from moma_ac.training import RunConfig, Trainer, actor_policy
 
     torch.set_num_threads(args.threads)
-    with tempfile.TemporaryDirectory() as out:
-        run = RunConfig(task="HalfCheetah-2x3", steps=args.steps, out=out, eval_every_episodes=10 ** 9, eval_weights=1,
-                        eval_episodes=1, max_episode_steps=1000, threads=args.threads)
-        trainer = Trainer(run, make_config("moma-td3", learning_starts=args.learning_starts), progress=False)
-        t = time.perf_counter()
-        while trainer.state["step"] < args.steps:
-            trainer.run_episode()
-        sps = args.steps / (time.perf_counter() - t)
-        print(f"train_env_steps_per_s={sps:.1f} (moma-train loop: acting + stepping + updating, HalfCheetah-2x3, "
-              f"{args.steps} steps incl. {args.learning_starts} random, {args.threads} thread)", flush=True)
+    for precision in args.precisions:
+        with tempfile.TemporaryDirectory() as out:
+            run = RunConfig(task="HalfCheetah-2x3", steps=args.steps, out=out, eval_every_episodes=10 ** 9,
+                            eval_weights=1, eval_episodes=1, max_episode_steps=1000, threads=args.threads)
+            config = make_config("moma-td3", learning_starts=args.learning_starts, update_precision=precision)
+            trainer = Trainer(run, config, progress=False)
+            t = time.perf_counter()
+            while trainer.state["step"] < args.steps:
+                trainer.run_episode()
+            sps = args.steps / (time.perf_counter() - t)
+            print(f"train_env_steps_per_s={sps:.1f} (moma-train loop: acting + stepping + updating, HalfCheetah-2x3, "
+                  f"{args.steps} steps incl. {args.learning_starts} random, {args.threads} thread, {precision} update)",
+                  flush=True)
         policy = actor_policy(trainer.algo.actor)
     n = args.weights * args.episodes
     kw = dict(n_weights=args.weights, episodes_per_weight=args.episodes, max_episode_steps=args.episode_steps)

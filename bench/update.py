@@ -1,8 +1,9 @@
 """MOMA-TD3 update throughput vs ../shared/bench/reference_update.py on identical shapes.
 
     python bench/update.py [--seconds 10]
-prints one line per (task shapes, threads): update_speedup=<ours/reference> (...), plus the fraction of
-this machine's measured fp32 GEMM peak (256x256 matmul) that one of our updates reaches.
+prints one line per (task shapes, threads, precision): update_speedup=<ours/reference> (...), plus the
+fraction of this machine's measured GEMM peak (256x256 matmul, same dtype) that one of our updates reaches.
+bfloat16 is moma-train's `--update-precision bfloat16` (its learning quality: results/bf16-study/).
 """
 from __future__ import annotations
 
@@ -15,16 +16,17 @@ import time
 from common import SHAPES, reference
 
 
-def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float) -> dict:
+def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float, precision: str) -> dict:
     import torch
     from torch.utils.flop_counter import FlopCounterMode
     from types import SimpleNamespace
 
-    from moma_ac.algos import make_algo
+    from moma_ac.algos import make_algo, make_config
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d))
+    algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d),
+                     make_config("moma-td3", update_precision=precision))
     B = 256
     w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))
     b = {"obs": torch.randn(B, agents, obs), "next_obs": torch.randn(B, agents, obs),
@@ -39,7 +41,7 @@ def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float) 
     while time.perf_counter() - start < seconds:
         algo.update(b)
         n += 1
-    a = torch.randn(256, 256)
+    a = torch.randn(256, 256, dtype=getattr(torch, precision))
     for _ in range(50):
         a @ a
     t, reps = time.perf_counter(), 2000
@@ -54,22 +56,26 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    p.add_argument("--inner", nargs=5, help=argparse.SUPPRESS)
+    p.add_argument("--precisions", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"])
+    p.add_argument("--inner", nargs=6, help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.inner:  # measured in a fresh process so thread settings do not leak between cases
-        print(json.dumps(ours(*map(int, args.inner[:4]), threads=int(args.inner[4]), seconds=args.seconds)))
+        print(json.dumps(ours(*map(int, args.inner[:4]), threads=int(args.inner[4]), seconds=args.seconds,
+                              precision=args.inner[5])))
         return
     for task, (n, o, a, d) in SHAPES.items():
         for threads in args.threads:
-            mine = json.loads(subprocess.run([sys.executable, __file__, "--seconds", str(args.seconds), "--inner",
-                                              str(n), str(o), str(a), str(d), str(threads)],
-                                             capture_output=True, text=True, check=True).stdout)
             ref = reference("reference_update.py", "--agents", n, "--obs", o, "--act", a, "--objectives", d,
                             "--threads", threads, "--seconds", args.seconds)["reference_updates_per_s"]
-            frac = mine["rate"] * mine["flops"] / mine["peak"]  # peak measured at the same thread count
-            print(f"update_speedup={mine['rate'] / ref:.2f} (ours {mine['rate']:.1f}/s, reference {ref:.1f}/s, {task}, "
-                  f"{threads} thread{'s' if threads > 1 else ''}; {mine['flops'] / 1e6:.0f} MFLOP/update, "
-                  f"{frac:.0%} of the measured fp32 256x256 GEMM peak, {mine['peak'] / 1e9:.0f} GFLOP/s at {threads} thread(s))", flush=True)
+            for precision in args.precisions:
+                mine = json.loads(subprocess.run([sys.executable, __file__, "--seconds", str(args.seconds), "--inner",
+                                                  str(n), str(o), str(a), str(d), str(threads), precision],
+                                                 capture_output=True, text=True, check=True).stdout)
+                frac = mine["rate"] * mine["flops"] / mine["peak"]  # peak measured at the same thread count and dtype
+                print(f"update_speedup={mine['rate'] / ref:.2f} (ours {mine['rate']:.1f}/s {precision}, reference "
+                      f"{ref:.1f}/s fp32, {task}, {threads} thread{'s' if threads > 1 else ''}; "
+                      f"{mine['flops'] / 1e6:.0f} MFLOP/update, {frac:.0%} of the measured {precision} 256x256 GEMM "
+                      f"peak, {mine['peak'] / 1e9:.0f} GFLOP/s)", flush=True)
 
 
 if __name__ == "__main__":
