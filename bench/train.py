@@ -43,7 +43,7 @@ def main() -> None:
             print(f"train_env_steps_per_s={sps:.1f} (moma-train loop: acting + stepping + updating, HalfCheetah-2x3, "
                   f"{args.steps} steps incl. {args.learning_starts} random, {args.threads} thread, {precision} update)",
                   flush=True)
-        policy = actor_policy(trainer.algo.actor)
+    policy = actor_policy(trainer.algo.actor)  # the last loop's actor serves the evaluation benchmark
     n = args.weights * args.episodes
     kw = dict(n_weights=args.weights, episodes_per_weight=args.episodes, max_episode_steps=args.episode_steps)
     evaluate(policy, "HalfCheetah-2x3", **dict(kw, n_weights=2, episodes_per_weight=1))  # warm-up
