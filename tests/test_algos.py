@@ -85,6 +85,23 @@ def test_actor_loss_uses_buffer_actions_of_other_agents():
     assert not torch.equal(moved[1], base[1]) and not torch.equal(moved[2], base[2])
 
 
+def test_joint_actor_loss_is_the_per_agent_sum_with_partners_acting_by_the_current_policy():
+    algo = small(actor_partner_actions="policy")
+    b = random_batch(3, 5, 2, 2)
+    params = list(algo.actor.parameters())
+    joint = torch.autograd.grad(algo.actor_loss(b), params)
+    with torch.no_grad():
+        current = algo.actor(b["obs"], b["w"])
+    per_agent = torch.autograd.grad(algo.per_agent_actor_losses(dict(b, actions=current)).sum(), params)
+    for g_joint, g_sum in zip(joint, per_agent):
+        torch.testing.assert_close(g_joint, g_sum)
+    # and it ignores the buffer's actions, which the paper's loss does not
+    flipped = dict(b, actions=-b["actions"])
+    torch.testing.assert_close(algo.actor_loss(flipped), algo.actor_loss(b))
+    paper = small()
+    assert not torch.equal(paper.actor_loss(flipped), paper.actor_loss(b))
+
+
 def test_update_delays_actor_and_soft_updates_targets():
     algo = small()
     b = random_batch(3, 5, 2, 2)
@@ -173,6 +190,8 @@ def test_objective_norm_weights_each_objective_by_inverse_reward_variance():
         make_config("moma-td3", objective_norm="max")
     with pytest.raises(MomaError, match="preference_relabel"):
         make_config("moma-td3", preference_relabel=1.5)
+    with pytest.raises(MomaError, match="actor_partner_actions"):
+        make_config("moma-td3", actor_partner_actions="mine")
 
 
 def test_replay_buffer_wraps_and_round_trips():

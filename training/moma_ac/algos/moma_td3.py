@@ -21,6 +21,7 @@ from ..networks import MultiHeadActor, VectorCritics
 
 OBJECTIVE_NORMS = ("none", "reward-std")
 UPDATE_PRECISIONS = ("float32", "bfloat16")
+PARTNER_ACTIONS = ("buffer", "policy")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,6 +56,8 @@ class TD3Config:
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
     update_precision: str = "float32"
     """float32, or bfloat16: hidden-layer matmuls of the update under CPU autocast (AMX); output layers, losses, Adam in fp32"""
+    actor_partner_actions: str = "buffer"
+    """actor loss: the other agents' actions from the buffer (buffer, the paper) or their current pi(o, w) (policy)"""
 
     def __post_init__(self):
         checks = {
@@ -67,6 +70,7 @@ class TD3Config:
             "preference_relabel": 0 <= self.preference_relabel <= 1,
             "objective_norm": self.objective_norm in OBJECTIVE_NORMS,
             "update_precision": self.update_precision in UPDATE_PRECISIONS,
+            "actor_partner_actions": self.actor_partner_actions in PARTNER_ACTIONS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -179,8 +183,21 @@ class MOMATD3:
         q1 = self.critics(x, members=1)[0]  # [n*B, d]
         return -(q1 * w.repeat(n, 1)).sum(-1).view(n, B).mean(1)
 
+    def joint_actor_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """-mean_B w.Q1(o, pi(o, w), w): every agent's action from the current policy at the row's omega.
+
+        Its gradient for head i is that of agent i's term with the partners' current actions held fixed, so
+        it equals the per-agent sum with buffer actions replaced by pi (tested), in one critic call of B rows.
+        Why: a relabelled row's buffer actions were chosen for another omega, and a partner's old action is
+        not what it does now; each head then answers the team it is actually deployed with."""
+        obs, w = b["obs"], b["w"]
+        q1 = self.critics(VectorCritics.inputs(obs, self.actor(obs, w), w), members=1)[0]  # [B, d]
+        return -(q1 * w).sum(-1).mean()
+
     def actor_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """Summed over agents: every head's term and the shared trunk get one gradient step."""
+        if self.cfg.actor_partner_actions == "policy":
+            return self.joint_actor_loss(b)
         return self.per_agent_actor_losses(b).sum()
 
     @torch.no_grad()
