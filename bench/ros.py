@@ -21,6 +21,36 @@ from rclpy.executors import SingleThreadedExecutor
 from common import reference
 
 
+def children_cpu(parent: int) -> dict[str, float]:
+    """CPU seconds (user + system) of every child process of `parent` (the stack's nodes), by role."""
+    tick = os.sysconf("SC_CLK_TCK")
+    out = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            stat = open(f"/proc/{d}/stat").read()
+            fields = stat[stat.rindex(")") + 2:].split()
+            if int(fields[1]) != parent:  # field 4 of stat: parent pid
+                continue
+            cmd = open(f"/proc/{d}/cmdline").read().split("\0")
+        except (OSError, ValueError):
+            continue
+        role = "sim" if any("sim_node" in c for c in cmd) else "policy" if any("policy_node" in c for c in cmd) else "other"
+        out[f"{role}:{d}"] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def cpu_per_step(before: dict, after: dict, steps: int) -> str:
+    """CPU milliseconds per lockstep step of the sim and of each policy process, from two children_cpu snapshots."""
+    used = {k: after[k] - before.get(k, 0.0) for k in after}
+    sim = sum(v for k, v in used.items() if k.startswith("sim:"))
+    pol = [v for k, v in used.items() if k.startswith("policy:")]
+    ms = lambda x: 1e3 * x / max(steps, 1)
+    return (f"CPU per step: sim {ms(sim):.3f} ms, policy {ms(sum(pol) / max(len(pol), 1)):.3f} ms each x {len(pol)}, "
+            f"all {ms(sum(used.values())):.3f} ms")
+
+
 def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) -> dict:
     dom = random.randint(1, 100)
     env = {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -44,6 +74,7 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
             agents_up = all(f"moma_policy/agent_{i}" in diag for i in range(n_agents))
             if s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0:
                 first = (time.monotonic(), s, {k: int(v.get("deadline_misses", 0)) for k, v in diag.items()})
+                cpu0 = children_cpu(stack.pid)
                 break
         if first is None:
             raise SystemExit(f"{task}: the stack did not start stepping")
@@ -52,9 +83,11 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
             executor.spin_once(timeout_sec=0.05)
         sim = diag["moma_sim"]
         steps = int(sim["steps"]) - first[1]
+        cpu = cpu_per_step(cpu0, children_cpu(stack.pid), steps)
         misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("moma_sim/"))
         return {"rate": steps / (time.monotonic() - first[0]), "p50": sim.get("round_trip_p50_ms"),
-                "p99": sim.get("round_trip_p99_ms"), "steps": steps, "misses": misses, "n": n_agents}
+                "p99": sim.get("round_trip_p99_ms"), "steps": steps, "misses": misses, "n": n_agents,
+                "cpu": cpu}
     finally:
         os.killpg(stack.pid, 2)
         stack.wait(timeout=20)
@@ -76,7 +109,7 @@ def main() -> None:
         print(f"ros_lockstep_ratio={ours['rate'] / ref['reference_lockstep_steps_per_s']:.2f} (ours {ours['rate']:.0f} "
               f"steps/s, reference echo {ref['reference_lockstep_steps_per_s']:.0f} steps/s, {task}, {n} agents; "
               f"observation->last action p50 {ours['p50']} ms p99 {ours['p99']} ms; echo p50 {ref['p50_ms']} "
-              f"p99 {ref['p99_ms']} ms)", flush=True)
+              f"p99 {ref['p99_ms']} ms; {ours['cpu']})", flush=True)
     rt = run_stack(a.bundle_hopper, "Hopper-3x1", "realtime", a.realtime_seconds, 3)
     print(f"realtime_deadline_miss_rate={rt['misses'] / max(1, rt['steps'] * 3):.4%} (Hopper-3x1 at 125 Hz, "
           f"{rt['steps']} steps x 3 agents over {a.realtime_seconds:.0f} s, {rt['rate']:.1f} steps/s)", flush=True)

@@ -168,6 +168,39 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
             stack.wait()
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_stack_launcher_stops_every_node_when_signalled(actor_and_bundle, sig):
+    _, path = actor_and_bundle
+    env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", "--bundle", str(path)],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    pids = []
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(pids) < 3:
+            line = stack.stdout.readline()
+            if line.startswith("[stack] started "):
+                pids.append(int(line.split("pid ")[1].rstrip(")\n")))
+        assert len(pids) == 3, pids  # sim + 2 agents, each in its own session
+        while time.monotonic() < deadline and "agent 1 (" not in line:  # the last agent is up (it logs its joints)
+            line = stack.stdout.readline()
+        os.kill(stack.pid, sig)
+        rest, _ = stack.communicate(timeout=30)
+        assert stack.returncode == 130 and "interrupted; stopping" in rest, rest
+        for pid in pids:  # reaped by the launcher: no such process any more
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+    finally:
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if stack.poll() is None:
+            os.killpg(stack.pid, signal.SIGKILL)
+            stack.wait()
+
+
 # --- 4. interrupted training --------------------------------------------------------------------
 TRAIN = ["--task", "Hopper-3x1", "--steps", "1500", "--max-episode-steps", "50", "--eval-every-episodes", "3",
          "--eval-weights", "3", "--eval-episodes", "1", "--checkpoint-every", "100", "--learning-starts", "100",

@@ -59,6 +59,10 @@ def up(args) -> int:
     env["PYTHONUNBUFFERED"] = "1"
     print(f"[stack] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
           f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']} namespace={args.namespace}", flush=True)
+    # SIGTERM (kill, systemd, a container stop) and SIGHUP stop the nodes like Ctrl-C: without this the
+    # interpreter dies at once and the nodes, in their own sessions, keep running
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _interrupt)
     procs = []
     for name, cmd in commands(args, len(manifest["agents"])):
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -70,9 +74,14 @@ def up(args) -> int:
         return wait_for_exit(procs)
     except KeyboardInterrupt:
         print("[stack] interrupted; stopping", flush=True)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second signal must not cut the clean stop short
         return 130
     finally:
         stop(procs)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def wait_for_exit(procs) -> int:
