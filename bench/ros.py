@@ -2,7 +2,7 @@
 echo of ../shared/bench/reference_ros_echo.py with the same agent count; observation-to-last-action
 latency; realtime Hopper-3x1 (125 Hz) deadline-miss rate.
 
-    python bench/ros.py BUNDLE_2x3 BUNDLE_6x1 BUNDLE_HOPPER_3x1 [--seconds 10] [--realtime-seconds 60]
+    python bench/ros.py BUNDLE_2x3 BUNDLE_6x1 BUNDLE_HOPPER_3x1 [--seconds 10] [--realtime-seconds 60] [--repeats 3]
 Bundles may be untrained (moma-export of any run, or the test fixtures): speed does not depend on weights.
 """
 from __future__ import annotations
@@ -13,6 +13,7 @@ import random
 import subprocess
 import sys
 import time
+from statistics import median
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -102,14 +103,24 @@ def main() -> None:
     p.add_argument("bundle_hopper")
     p.add_argument("--seconds", type=float, default=10.0)
     p.add_argument("--realtime-seconds", type=float, default=60.0)
+    p.add_argument("--repeats", type=int, default=3, help="alternating runs of ours and the echo per task (medians)")
     a = p.parse_args()
     for task, bundle, n in (("HalfCheetah-2x3", a.bundle_2x3, 2), ("HalfCheetah-6x1", a.bundle_6x1, 6)):
-        ours = run_stack(bundle, task, "lockstep", a.seconds, n)
-        ref = reference("reference_ros_echo.py", "--agents", n, "--seconds", a.seconds)
-        print(f"ros_lockstep_ratio={ours['rate'] / ref['reference_lockstep_steps_per_s']:.2f} (ours {ours['rate']:.0f} "
-              f"steps/s, reference echo {ref['reference_lockstep_steps_per_s']:.0f} steps/s, {task}, {n} agents; "
-              f"observation->last action p50 {ours['p50']} ms p99 {ours['p99']} ms; echo p50 {ref['p50_ms']} "
-              f"p99 {ref['p99_ms']} ms; {ours['cpu']})", flush=True)
+        # alternate ours and the echo and report medians: on this shared 2-core machine one pair can be off
+        # by 20-30% either way, and the ratio of medians is steadier than any single pair
+        runs = []
+        for _ in range(a.repeats):
+            ours = run_stack(bundle, task, "lockstep", a.seconds, n)
+            ref = reference("reference_ros_echo.py", "--agents", n, "--seconds", a.seconds)
+            runs.append((ours, ref))
+        rates = sorted(o["rate"] for o, _ in runs)
+        refs = sorted(r["reference_lockstep_steps_per_s"] for _, r in runs)
+        ratios = sorted(o["rate"] / r["reference_lockstep_steps_per_s"] for o, r in runs)
+        ours, ref = sorted(runs, key=lambda pair: pair[0]["rate"])[len(runs) // 2]  # the median run's details
+        print(f"ros_lockstep_ratio={median(rates) / median(refs):.2f} (ours {median(rates):.0f} steps/s, reference echo "
+              f"{median(refs):.0f} steps/s, medians of {a.repeats}; per-pair ratios {', '.join(f'{x:.2f}' for x in ratios)}; "
+              f"{task}, {n} agents; one run of ours: observation->last action p50 {ours['p50']} ms p99 {ours['p99']} ms, "
+              f"{ours['cpu']}; echo p50 {ref['p50_ms']} p99 {ref['p99_ms']} ms)", flush=True)
     rt = run_stack(a.bundle_hopper, "Hopper-3x1", "realtime", a.realtime_seconds, 3)
     print(f"realtime_deadline_miss_rate={rt['misses'] / max(1, rt['steps'] * 3):.4%} (Hopper-3x1 at 125 Hz, "
           f"{rt['steps']} steps x 3 agents over {a.realtime_seconds:.0f} s, {rt['rate']:.1f} steps/s)", flush=True)

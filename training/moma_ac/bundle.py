@@ -108,7 +108,7 @@ class AgentPolicy:
     spec: AgentSpec
     trunk: torch.nn.Module
     head: torch.nn.Linear
-    _step_inputs: tuple[torch.Tensor, torch.Tensor] | None = field(default=None, repr=False, compare=False)
+    _step_inputs: tuple | None = field(default=None, repr=False, compare=False)  # built by the first step()
 
     @property
     def input_obs_dim(self) -> int:
@@ -124,15 +124,28 @@ class AgentPolicy:
     def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
         """The node's per-message hot path: one padded float32 observation [input_obs_dim] and omega [d]
         already validated (ObservationDecoder, preferences.validate) -> action [act_dim] float32.
-        Same agent_action as __call__, hence the same bits; it only skips the input checks and
-        conversions, copies into preallocated tensors and runs under inference_mode (half the time)."""
+        The same ATen ops as agent_action (Linear on a 2-D input is addmm(bias, x, W^T); then ReLU, and
+        tanh), hence the same bits as __call__ (tested); it skips the input checks, the nn.Module calls and
+        the allocations by writing into preallocated tensors: half the time of the module path."""
         if self._step_inputs is None:
-            self._step_inputs = (torch.zeros(1, self.input_obs_dim), torch.zeros(1, self.omega_dim))
-        obs_t, w_t = self._step_inputs
-        obs_t.numpy()[0] = obs_padded
-        w_t.numpy()[0] = omega_f32
-        with torch.inference_mode():
-            return agent_action(self.trunk, self.head, obs_t, w_t).numpy()[0]
+            self._step_inputs = self._step_plan()
+        x, layers, (head_weight_t, head_bias), out = self._step_inputs
+        row = x.numpy()[0]
+        row[: self.input_obs_dim] = obs_padded
+        row[self.input_obs_dim:] = omega_f32
+        h = x
+        for weight_t, bias, buf in layers:
+            torch.addmm(bias, h, weight_t, out=buf)
+            torch.relu_(buf)
+            h = buf
+        torch.addmm(head_bias, h, head_weight_t, out=out)
+        return torch.tanh_(out).numpy()[0].copy()
+
+    def _step_plan(self):
+        linears = list(self.trunk)[::2]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
+        layers = [(m.weight.detach().t(), m.bias.detach(), torch.zeros(1, m.out_features)) for m in linears]
+        head = (self.head.weight.detach().t(), self.head.bias.detach())
+        return torch.zeros(1, self.input_obs_dim + self.omega_dim), layers, head, torch.zeros(1, self.head.out_features)
 
     @torch.no_grad()
     def __call__(self, obs_i, omega) -> np.ndarray:

@@ -137,17 +137,19 @@ class SimNode(Node):
         self.ep_steps += 1
         self.ep_return += reward
         self.reward_msg.data = array("f", reward.astype(np.float32).tobytes())
-        self.reward_pub.publish(self.reward_msg)
+        if term or trunc:
+            self.reward_pub.publish(self.reward_msg)
+            self.finish_episode(term)
+        else:
+            # the agents' next observations first: the reward and the bookkeeping below overlap their forward pass
+            self.publish_observations()
+            self.reward_pub.publish(self.reward_msg)
         t0, k = self.rate_window
         if k + 1 >= 100:
             self.step_rate = (k + 1) / max(time.monotonic() - t0, 1e-9)
             self.rate_window = (time.monotonic(), 0)
         else:
             self.rate_window = (t0, k + 1)
-        if term or trunc:
-            self.finish_episode(term)
-        else:
-            self.publish_observations()
 
     # --- callbacks ---
     def on_action(self, i: int, msg: JointState) -> None:
