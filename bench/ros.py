@@ -67,16 +67,23 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
     node.create_subscription(DiagnosticArray, "/diagnostics",
                              lambda m: [diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status], 10)
     try:
-        first = None
+        first, candidate = None, None
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # agents answering: steps advance
+        # the window starts once every agent answers: steps advance and, over two sim diagnostics (1 s
+        # apart), no deadline miss was added (in realtime the sim steps before the agents have discovered
+        # it, and those zero-torque steps are start-up, not misses)
+        while time.monotonic() < deadline and first is None:
             executor.spin_once(timeout_sec=0.05)
             s = int(diag.get("moma_sim", {}).get("steps", 0))
             agents_up = all(f"moma_policy/agent_{i}" in diag for i in range(n_agents))
-            if s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0:
-                first = (time.monotonic(), s, {k: int(v.get("deadline_misses", 0)) for k, v in diag.items()})
+            if not (s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0):
+                continue
+            misses = {k: int(v.get("deadline_misses", 0)) for k, v in diag.items()}
+            if candidate is None or misses != candidate[2]:
+                candidate = (time.monotonic(), s, misses)
+            elif time.monotonic() - candidate[0] > 1.2:
+                first = (time.monotonic(), s, misses)
                 cpu0 = children_cpu(stack.pid)
-                break
         if first is None:
             raise SystemExit(f"{task}: the stack did not start stepping")
         end = time.monotonic() + seconds
