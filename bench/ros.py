@@ -19,26 +19,24 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 
-from common import reference
+from common import cpu_seconds, proc_stat, reference
 
 
 def children_cpu(parent: int) -> dict[str, float]:
     """CPU seconds (user + system) of every child process of `parent` (the stack's nodes), by role."""
-    tick = os.sysconf("SC_CLK_TCK")
     out = {}
     for d in os.listdir("/proc"):
         if not d.isdigit():
             continue
         try:
-            stat = open(f"/proc/{d}/stat").read()
-            fields = stat[stat.rindex(")") + 2:].split()
-            if int(fields[1]) != parent:  # field 4 of stat: parent pid
+            stat = proc_stat(d)
+            if int(stat[1]) != parent:
                 continue
             cmd = open(f"/proc/{d}/cmdline").read().split("\0")
         except (OSError, ValueError):
             continue
         role = "sim" if any("sim_node" in c for c in cmd) else "policy" if any("policy_node" in c for c in cmd) else "other"
-        out[f"{role}:{d}"] = (int(fields[11]) + int(fields[12])) / tick
+        out[f"{role}:{d}"] = cpu_seconds(stat)
     return out
 
 

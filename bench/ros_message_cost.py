@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from common import cpu_seconds, proc_stat
+
 REPO = Path(__file__).resolve().parents[1]
 NAMES = ["bthigh", "bshin", "bfoot", "fthigh", "rootx", "rootz", "rooty"]  # agent 0 of HalfCheetah-2x3
 
@@ -62,12 +64,6 @@ def echo_agent(executor: str, joint_state: bool) -> None:
         pass
 
 
-def agent_cpu_s(pid: int) -> float:
-    fields = open(f"/proc/{pid}/stat").read()
-    fields = fields[fields.rindex(")") + 2:].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def drive(agent_pid: int, domain_id: int, joint_state: bool, messages: int) -> tuple[float, float]:
     """Round trips against the agent process; returns (agent CPU ms per message, round trips per s)."""
     import rclpy
@@ -108,12 +104,12 @@ def drive(agent_pid: int, domain_id: int, joint_state: bool, messages: int) -> t
             sys.exit("the agent never answered")
     for step[0] in range(1, 501):  # warm-up
         round_trip(5.0)
-    c0, t0 = agent_cpu_s(agent_pid), time.perf_counter()
+    c0, t0 = cpu_seconds(proc_stat(agent_pid)), time.perf_counter()
     for step[0] in range(501, 501 + messages):
         if not round_trip(5.0):
             sys.exit("an answer was lost")
     dt = time.perf_counter() - t0
-    cpu_ms = 1e3 * (agent_cpu_s(agent_pid) - c0) / messages
+    cpu_ms = 1e3 * (cpu_seconds(proc_stat(agent_pid)) - c0) / messages
     ex.shutdown()
     node.destroy_node()
     ctx.try_shutdown()
