@@ -61,7 +61,7 @@ def up(args) -> int:
           f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']} namespace={args.namespace}", flush=True)
     # SIGTERM (kill, systemd, a container stop) and SIGHUP stop the nodes like Ctrl-C: without this the
     # interpreter dies at once and the nodes, in their own sessions, keep running
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    for sig in STOP_SIGNALS:
         signal.signal(sig, _interrupt)
     procs = []
     for name, cmd in commands(args, len(manifest["agents"])):
@@ -74,10 +74,14 @@ def up(args) -> int:
         return wait_for_exit(procs)
     except KeyboardInterrupt:
         print("[stack] interrupted; stopping", flush=True)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second signal must not cut the clean stop short
+        for sig in STOP_SIGNALS:  # a second signal must not cut the clean stop short
+            signal.signal(sig, signal.SIG_IGN)
         return 130
     finally:
         stop(procs)
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 def _interrupt(signum, frame):
