@@ -6,7 +6,7 @@ import numpy as np
 from PIL import Image
 
 from conftest import run_cli
-from moma_ac.io import atomic_write_bytes, new_temp_dir
+from moma_ac.io import atomic_write_bytes, new_temp_dir, remove_temp_leftovers
 from test_cli import assert_one_line_error
 
 
@@ -46,3 +46,14 @@ def test_atomic_writes_get_normal_modes(tmp_path):
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "f").stat().st_mode) == 0o644
     assert stat.S_IMODE(d.stat().st_mode) == 0o755
+
+
+def test_temp_leftovers_of_a_killed_writer_are_removed_and_nothing_else(tmp_path):
+    (tmp_path / ".metrics.csv.ab12cd.tmp").write_text("half")  # what atomic_write_bytes leaves on SIGKILL
+    (tmp_path / ".checkpoint.ef34gh.tmp").mkdir()  # and new_temp_dir
+    (tmp_path / ".checkpoint.ef34gh.tmp" / "model.safetensors").write_bytes(b"x")
+    (tmp_path / ".checkpoint.old").mkdir()  # replace_dir's aside copy may be the only one: kept
+    (tmp_path / "metrics.csv").write_text("whole")
+    removed = remove_temp_leftovers(tmp_path)
+    assert sorted(p.name for p in removed) == [".checkpoint.ef34gh.tmp", ".metrics.csv.ab12cd.tmp"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint.old", "metrics.csv"]

@@ -50,6 +50,17 @@ def atomic_write_json(path: str | os.PathLike, obj) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def remove_temp_leftovers(directory: str | os.PathLike) -> list[Path]:
+    """Delete the `.<name>.<random>.tmp` files and directories that atomic_write_bytes and new_temp_dir leave
+    when the writer is killed (SIGKILL, power loss) before its rename. Never the only copy of anything: the
+    final path is only ever replaced by a rename. Returns what was removed."""
+    removed = []
+    for p in Path(directory).glob(".*.tmp"):
+        shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
 def new_temp_dir(final: Path) -> Path:
     final.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))

@@ -21,7 +21,7 @@ from .algos import check_algo, make_algo, make_config
 from .buffer import ReplayBuffer
 from .errors import MomaError
 from .evaluation import EVAL_SEED, EnvPool, evaluate
-from .io import atomic_write_json, atomic_write_text, ensure_writable_dir
+from .io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from .preferences import sample_simplex
 
 METRIC_FIELDS = ("step", "episode", "eum", "hv", "cardinality", "sparsity", "wall_s")
@@ -130,6 +130,7 @@ class Trainer:
         for key in ("task", "algo", "seed"):
             if saved["run"][key] != mine["run"][key]:
                 raise MomaError(f"--resume: run was started with {key}={saved['run'][key]!r}, not {mine['run'][key]!r}")
+        remove_temp_leftovers(self.dir)  # half-written files of a run that was killed mid-write
         self.state = checkpoint.load(self.ckpt_dir, self.algo, self.buffer, self.tgen)
         self.rng.bit_generator.state = self.state.pop("np_rng")
         self.state.pop("optimizers", None)
