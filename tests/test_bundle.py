@@ -32,19 +32,34 @@ def test_single_observation_and_unpadded_input(actor_and_bundle, cheetah_spec):
     assert a.shape == (3,) and np.all(np.abs(a) <= 1)
 
 
-def test_node_step_path_equals_the_checked_call_bit_for_bit(actor_and_bundle, cheetah_spec):
+def test_node_step_path_equals_the_checked_call_to_float32_round_off(actor_and_bundle, cheetah_spec):
     _, path = actor_and_bundle
     agent = bundle.load_agent(path, 0)
     rng = np.random.default_rng(3)
-    for _ in range(20):  # repeated calls reuse the preallocated inputs: no state leaks between steps
+    for _ in range(20):  # repeated calls reuse the preallocated buffers: no state leaks between steps
         obs = rng.normal(size=agent.input_obs_dim).astype(np.float32)
         w = rng.dirichlet([1, 1]).astype(np.float32)
         fast = agent.step(obs, w)
         assert fast.dtype == np.float32 and fast.shape == (cheetah_spec.agents[0].act_dim,)
-        assert np.array_equal(fast, agent(obs, w))
+        np.testing.assert_allclose(fast, agent(obs, w), rtol=0, atol=2e-6)
+        assert not np.array_equal(fast, agent(obs, 1 - w))  # omega is an input of the step path
     first = agent.step(obs, w)
+    kept = first.copy()
     agent.step(np.zeros_like(obs), w)
-    assert np.array_equal(first, agent(obs, w))  # an answer is not overwritten by the next step
+    assert np.array_equal(first, kept)  # an answer is not overwritten by the next step
+
+
+def test_per_message_team_policy_is_the_nodes_step(actor_and_bundle, cheetah_spec):
+    _, path = actor_and_bundle
+    team = bundle.load_team(path)
+    rng = np.random.default_rng(4)
+    obs = rng.normal(size=(3, cheetah_spec.n_agents, team[0].input_obs_dim)).astype(np.float32)
+    w = rng.dirichlet([1, 1], size=3).astype(np.float32)
+    got = bundle.team_policy(team, per_message=True)(obs, w)
+    for b in range(3):
+        for i, agent in enumerate(team):
+            assert np.array_equal(got[b, i, : agent.spec.act_dim], agent.step(obs[b, i], w[b]))
+    np.testing.assert_allclose(got, bundle.team_policy(team)(obs, w), rtol=0, atol=2e-6)
 
 
 def test_agent_file_holds_only_trunk_and_own_head(actor_and_bundle):

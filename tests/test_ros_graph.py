@@ -23,11 +23,11 @@ def second_bundle(tmp_path, cheetah_spec):
 
 
 def offline_returns(bundle_path, omega, seeds, steps):
-    """moma_ac evaluation of the same bundle, one episode at a time (the per-step computation of the nodes)."""
+    """moma_ac evaluation of the same bundle, one episode at a time, each action by the nodes' own step."""
     from moma_ac import bundle, testbed
     from moma_ac.evaluation import run_episodes
     torch.set_num_threads(1)
-    policy = bundle.team_policy(bundle.load_team(bundle_path))
+    policy = bundle.team_policy(bundle.load_team(bundle_path), per_message=True)
     out = []
     for s in seeds:
         env = testbed.make(TASK, max_episode_steps=steps)
@@ -58,7 +58,7 @@ def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
     lis.wait_for(lambda: len(lis.episodes) == k, 90, f"{k} episodes")
     ros_returns = np.array([e["return"] for e in lis.episodes])
     assert all(e["deadline_misses"] == [0, 0] for e in lis.episodes)
-    # Same float32 actor inputs, same ops at batch 1, same float64 physics: equal up to float64 summation
+    # Same float32 actor inputs, same per-message computation, same float64 physics: equal up to float64 summation
     # round-off of the returns (the JSON round-trip is exact).
     np.testing.assert_allclose(ros_returns, offline_returns(path, omega, [seed, seed + 1], steps), rtol=0, atol=1e-9)
 

@@ -124,28 +124,31 @@ class AgentPolicy:
     def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
         """The node's per-message hot path: one padded float32 observation [input_obs_dim] and omega [d]
         already validated (ObservationDecoder, preferences.validate) -> action [act_dim] float32.
-        The same ATen ops as agent_action (Linear on a 2-D input is addmm(bias, x, W^T); then ReLU, and
-        tanh), hence the same bits as __call__ (tested); it skips the input checks, the nn.Module calls and
-        the allocations by writing into preallocated tensors: half the time of the module path."""
+
+        The same layers as agent_action (x W^T + b, ReLU, ..., tanh), in numpy on preallocated float32
+        buffers: equal to __call__ up to float32 round-off (tested), not bit for bit (another BLAS). Why
+        not torch: between two messages the other processes evict this one's caches, and torch's
+        per-op dispatch is costly cold; measured in a node answering messages, torch's path cost about
+        2.5x the CPU of this one (bench/ros_message_cost.py, README Performance)."""
         if self._step_inputs is None:
             self._step_inputs = self._step_plan()
-        x, layers, (head_weight_t, head_bias), out = self._step_inputs
-        row = x.numpy()[0]
-        row[: self.input_obs_dim] = obs_padded
-        row[self.input_obs_dim:] = omega_f32
+        x, layers = self._step_inputs
+        x[: self.input_obs_dim] = obs_padded
+        x[self.input_obs_dim:] = omega_f32
         h = x
         for weight_t, bias, buf in layers:
-            torch.addmm(bias, h, weight_t, out=buf)
-            torch.relu_(buf)
+            np.matmul(h, weight_t, out=buf)
+            buf += bias
+            if buf is not layers[-1][2]:
+                np.maximum(buf, 0.0, out=buf)
             h = buf
-        torch.addmm(head_bias, h, head_weight_t, out=out)
-        return torch.tanh_(out).numpy()[0].copy()
+        return np.tanh(h)  # a new array: an answer is not overwritten by the next step
 
     def _step_plan(self):
-        linears = list(self.trunk)[::2]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
-        layers = [(m.weight.detach().t(), m.bias.detach(), torch.zeros(1, m.out_features)) for m in linears]
-        head = (self.head.weight.detach().t(), self.head.bias.detach())
-        return torch.zeros(1, self.input_obs_dim + self.omega_dim), layers, head, torch.zeros(1, self.head.out_features)
+        linears = list(self.trunk)[::2] + [self.head]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
+        layers = [(np.ascontiguousarray(m.weight.detach().numpy().T), m.bias.detach().numpy().copy(),
+                   np.zeros(m.out_features, dtype=np.float32)) for m in linears]
+        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), layers
 
     @torch.no_grad()
     def __call__(self, obs_i, omega) -> np.ndarray:
@@ -210,13 +213,21 @@ def load_team(bundle: str | Path) -> list[AgentPolicy]:
     return [load_agent(bundle, i) for i in range(len(m["agents"]))]
 
 
-def team_policy(agents: list[AgentPolicy]):
-    """Evaluation policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d]."""
+def team_policy(agents: list[AgentPolicy], per_message: bool = False):
+    """Evaluation policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d].
+
+    per_message: each row through AgentPolicy.step, one agent at a time: exactly what the policy nodes
+    compute (the ROS parity test's offline side), instead of one batched torch call per agent."""
     act_dim = max(a.spec.act_dim for a in agents)
 
     def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
         out = np.zeros((obs.shape[0], len(agents), act_dim), dtype=np.float32)
         for i, agent in enumerate(agents):
-            out[:, i, : agent.spec.act_dim] = agent(obs[:, i], w)
+            if per_message:
+                w32 = np.asarray(w, dtype=np.float32)
+                for b in range(obs.shape[0]):
+                    out[b, i, : agent.spec.act_dim] = agent.step(obs[b, i, : agent.input_obs_dim], w32[b])
+            else:
+                out[:, i, : agent.spec.act_dim] = agent(obs[:, i], w)
         return out
     return policy

@@ -7,6 +7,8 @@ message order is free and a message for another agent (other joints) is refused.
 """
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 from .errors import MomaError
@@ -64,31 +66,46 @@ class ObservationDecoder:
         return self._cache_index
 
     def decode(self, names, position, velocity) -> np.ndarray:
-        """-> float32 [input_dim]; raises MomaError for missing joints, wrong lengths, non-finite values."""
+        """-> float32 [input_dim]; raises MomaError for missing joints, wrong lengths, non-finite values.
+        Per message (the policy node's hot path): ufuncs called directly, no np.all/np.clip wrappers."""
         n = len(names)
         if len(position) != n or len(velocity) != n:
             raise MomaError(f"observation has {n} names but {len(position)} positions and {len(velocity)} velocities")
         rows, is_vel = self._index(names)
-        pos, vel = np.asarray(position, dtype=np.float64), np.asarray(velocity, dtype=np.float64)
+        pos, vel = as_float64(position), as_float64(velocity)
         values = np.where(is_vel, vel[rows], pos[rows])
-        if not np.all(np.isfinite(values)):
+        if not np.isfinite(values).all():
             raise MomaError("observation has NaN/inf in an observed field")
         out = np.zeros(self.input_dim, dtype=np.float32)
-        out[: len(values)] = np.clip(values, self._low, self._high)
+        out[: len(values)] = np.minimum(np.maximum(values, self._low), self._high)
         return out
+
+
+def as_float64(values) -> np.ndarray:
+    """A JointState float64[] field (array.array('d') as rclpy delivers it, or any sequence) as a float64
+    array, without a copy where the buffer allows."""
+    try:
+        return np.frombuffer(values, dtype=np.float64) if values.typecode == "d" else np.asarray(values, np.float64)
+    except AttributeError:
+        return np.asarray(values, dtype=np.float64)
+
+
+def to_float64_field(values: np.ndarray) -> array:
+    """numpy -> array.array('d'): what a generated float64[] setter stores without checking every element."""
+    return array("d", np.asarray(values, dtype=np.float64).tobytes())
 
 
 def validate_action(effort, names, spec: AgentSpec) -> np.ndarray:
     """Check an action message against agent `spec`: names (if given) equal its actuated joints, right
     length, finite. Returns torques clipped to [-1, 1]; raises MomaError naming the problem."""
-    e = np.asarray(effort, dtype=np.float64)
+    e = as_float64(effort)
     if names and tuple(names) != spec.actuated_joints:
         raise MomaError(f"action joint names {list(names)} are not {list(spec.actuated_joints)}")
     if e.shape != (spec.act_dim,):
         raise MomaError(f"action has {e.size} efforts, expected {spec.act_dim}")
-    if not np.all(np.isfinite(e)):
+    if not np.isfinite(e).all():
         raise MomaError("action has NaN/inf efforts")
-    return np.clip(e, -1.0, 1.0)
+    return np.minimum(np.maximum(e, -1.0), 1.0)
 
 
 def preference_tag(omega: np.ndarray) -> str:

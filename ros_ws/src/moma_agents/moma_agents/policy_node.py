@@ -15,7 +15,7 @@ from std_msgs.msg import Float32MultiArray, String
 
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationDecoder, preference_tag
+from moma_ac.joint_state import ObservationDecoder, preference_tag, to_float64_field
 from moma_ac.preferences import validate
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
@@ -90,7 +90,7 @@ class PolicyNode(Node):
         self.last_stamp = stamp
         out.header.stamp = msg.header.stamp
         out.header.frame_id = self.tag
-        out.effort = policy.step(obs, self.omega_f32).astype(np.float64)
+        out.effort = to_float64_field(policy.step(obs, self.omega_f32))
         self.pub.publish(out)
 
     @property

@@ -24,7 +24,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationEncoder, parse_preference_tag, validate_action
+from moma_ac.joint_state import ObservationEncoder, parse_preference_tag, to_float64_field, validate_action
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.spin import StartupError, run_node
@@ -126,7 +126,8 @@ class SimNode(Node):
         for i, encoder in enumerate(self.encoders):
             msg = self.obs_msgs[i]
             graph.ns_to_stamp(self.stamp_ns, msg.header.stamp)
-            msg.position, msg.velocity = encoder.encode(qpos, qvel)
+            position, velocity = encoder.encode(qpos, qvel)
+            msg.position, msg.velocity = to_float64_field(position), to_float64_field(velocity)
             self.obs_pubs[i].publish(msg)
         graph.ns_to_stamp(self.stamp_ns, self.clock_msg.clock)
         self.clock_pub.publish(self.clock_msg)
