@@ -99,3 +99,29 @@ def test_unknown_task():
 def test_seeded_reset_is_deterministic():
     a, b = testbed.make("Walker2d-2x3"), testbed.make("Walker2d-2x3")
     np.testing.assert_array_equal(a.reset_arrays(seed=7), b.reset_arrays(seed=7))
+
+
+@pytest.mark.parametrize("task_id", ["HalfCheetah-2x3", "Hopper-3x1"])
+def test_step_arrays_equals_the_wrapped_mo_gymnasium_env(task_id):
+    """step_arrays steps the unwrapped env and keeps the time limit itself: same returns, flags, states
+    as MO-Gymnasium's wrapped env (TimeLimit, OrderEnforcing), step for step, across two episodes."""
+    env = testbed.make(task_id, max_episode_steps=40)
+    with pytest.raises(MomaError, match="before the first reset"):
+        testbed.make(task_id).step_arrays(np.zeros((env.spec.n_agents, env.spec.act_dim)))
+    rng = np.random.default_rng(0)
+    for episode in range(2):
+        env.reset_arrays(seed=episode)
+        qpos = env.raw_state()[0].copy()
+        ref_env = testbed.make(task_id, max_episode_steps=40).gym_env  # stepped through its wrappers
+        ref_env.reset(seed=episode)
+        np.testing.assert_array_equal(ref_env.unwrapped.data.qpos, qpos)
+        for t in range(60):
+            a = rng.uniform(-1, 1, (env.spec.n_agents, env.spec.act_dim))
+            _, r, term, trunc = env.step_arrays(a)
+            _, r_ref, term_ref, trunc_ref, _ = ref_env.step(env._global_action.copy())
+            np.testing.assert_array_equal(r, np.asarray(r_ref, dtype=np.float64))
+            assert (term, trunc) == (term_ref, trunc_ref), t
+            np.testing.assert_array_equal(env.raw_state()[0], ref_env.unwrapped.data.qpos)
+            if term or trunc:
+                assert t == 39 or term
+                break
