@@ -20,6 +20,8 @@ def main() -> None:
     p.add_argument("--episode-steps", type=int, default=200)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--workers", type=int, default=2, help="processes of the parallel evaluation")
+    p.add_argument("--batch-sizes", type=int, nargs="*", default=[],
+                   help="also time the evaluation at these batch sizes (episodes stepped together)")
     p.add_argument("--precisions", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16"],
                    help="update precisions of the moma-train loop (--update-precision)")
     args = p.parse_args()
@@ -56,6 +58,12 @@ def main() -> None:
     diff = np.abs(batched.returns - single.returns).max()
     print(f"eval_batched_speedup={ts / tb:.2f} (batched {n / tb:.2f} episodes/s, one at a time {n / ts:.2f} episodes/s, "
           f"{n} episodes x {args.episode_steps} steps, 1 process; max |return difference| {diff:.3g})", flush=True)
+    for bs in args.batch_sizes:
+        t = time.perf_counter()
+        evaluate(policy, "HalfCheetah-2x3", batch_size=bs, **kw)
+        tb_k = time.perf_counter() - t
+        print(f"eval_batch_speedup={ts / tb_k:.2f} (batch of {bs}: {n / tb_k:.2f} episodes/s, one at a time "
+              f"{n / ts:.2f} episodes/s)", flush=True)
     import functools
 
     from moma_ac import bundle
