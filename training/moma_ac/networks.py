@@ -25,8 +25,8 @@ def agent_action(trunk: nn.Module, head: nn.Linear, obs: torch.Tensor, w: torch.
     """pi_i(o_i, w) = tanh(head_i(trunk([o_i, w]))). obs: [B, obs_dim], w: [B, d] -> [B, act_i].
 
     The one definition of an agent's action: the training actor and a loaded bundle both call it,
-    which is what makes their actions bit-identical. (bundle.AgentPolicy.step spells the same ops out
-    one by one for the policy node's hot path; a test keeps it bit-identical to this.)
+    which is what makes their actions bit-identical. (bundle.AgentPolicy.step, the policy node's hot path,
+    computes the same layers in numpy; a test keeps it equal to this to float32 round-off.)
     """
     return torch.tanh(head(trunk(torch.cat([obs, w], dim=-1))))
 
