@@ -46,7 +46,7 @@ class PolicyNode(Node):
             raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
         if self.index < 0:
             raise StartupError("parameter 'agent' (this node's agent index) is required")
-        torch.set_num_threads(1)  # one small MLP per step: threads only add latency
+        torch.set_num_threads(1)  # torch only loads the bundle here (the per-message step is numpy): no thread pool
         try:
             self.policy = bundles.load_agent(path, self.index, task_id=task or None)
             d = self.policy.omega_dim
