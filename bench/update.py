@@ -16,14 +16,12 @@ import time
 from common import SHAPES, reference
 
 
-def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float, precision: str) -> dict:
+def synthetic_update(agents: int, obs: int, act: int, d: int, precision: str):
+    """MOMA-TD3 (DESIGN defaults) on the given shapes and one random batch of 256: (algo, batch)."""
     import torch
-    from torch.utils.flop_counter import FlopCounterMode
     from types import SimpleNamespace
 
     from moma_ac.algos import make_algo, make_config
-
-    torch.set_num_threads(threads)
     torch.manual_seed(0)
     algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d),
                      make_config("moma-td3", update_precision=precision))
@@ -31,6 +29,15 @@ def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float, 
     w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))
     b = {"obs": torch.randn(B, agents, obs), "next_obs": torch.randn(B, agents, obs),
          "actions": torch.rand(B, agents, act) * 2 - 1, "reward": torch.randn(B, d), "terminated": torch.zeros(B), "w": w}
+    return algo, b
+
+
+def ours(agents: int, obs: int, act: int, d: int, threads: int, seconds: float, precision: str) -> dict:
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    torch.set_num_threads(threads)
+    algo, b = synthetic_update(agents, obs, act, d, precision)
     with FlopCounterMode(display=False) as fc:  # one critic-only + one actor update = 2 updates
         algo.update(b)
         algo.update(b)
