@@ -128,8 +128,8 @@ class AgentPolicy:
         The same layers as agent_action (x W^T + b, ReLU, ..., tanh), in numpy on preallocated float32
         buffers: equal to __call__ up to float32 round-off (tested), not bit for bit (another BLAS). Why
         not torch: between two messages the other processes evict this one's caches, and torch's
-        per-op dispatch is costly cold: with the caches flushed between calls the torch path took 157 us
-        and this one 61 us (warm: 33 and 23 us); README Performance has the node-level figures."""
+        per-op dispatch is costly cold: with the caches flushed between calls the torch module path takes
+        ~250 us and this one ~50 us (warm ~70 / ~20 us; bench/policy_step.py)."""
         if self._step_inputs is None:
             self._step_inputs = self._step_plan()
         x, layers = self._step_inputs

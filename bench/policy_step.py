@@ -1,0 +1,53 @@
+"""One agent's forward pass as the policy node runs it (AgentPolicy.step, numpy) vs the torch module path
+(AgentPolicy.__call__), with warm caches and with the caches flushed between calls.
+
+    python bench/policy_step.py [BUNDLE] [--calls 3000]
+prints `policy_step_speedup_cold=... policy_step_speedup_warm=...` with the microseconds per call. Why cold:
+in the running stack the other processes share the cores and evict a node's caches between two messages.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def per_call_us(fn, obs, w, calls: int, flush: np.ndarray | None) -> float:
+    total = 0.0
+    for _ in range(calls):
+        if flush is not None:
+            flush += 1  # write 8 MB: evicts this process's L1/L2 and much of L3
+        t = time.perf_counter()
+        fn(obs, w)
+        total += time.perf_counter() - t
+    return 1e6 * total / calls
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bundle", nargs="?", default=str(REPO / "bundles" / "HalfCheetah-2x3"))
+    p.add_argument("--calls", type=int, default=3000)
+    a = p.parse_args()
+    import torch
+
+    from moma_ac import bundle
+    torch.set_num_threads(1)  # as in the policy node
+    agent = bundle.load_agent(a.bundle, 0)
+    obs = np.random.default_rng(0).normal(size=agent.input_obs_dim).astype(np.float32)
+    w = np.full(agent.omega_dim, 1.0 / agent.omega_dim, dtype=np.float32)
+    flush = np.zeros(8 << 20, dtype=np.uint8)
+    out = {}
+    for name, fn in (("torch", agent), ("step", agent.step)):
+        per_call_us(fn, obs, w, 500, None)  # warm-up
+        out[name] = (per_call_us(fn, obs, w, a.calls, None), per_call_us(fn, obs, w, a.calls, flush))
+    (tw, tc), (sw, sc) = out["torch"], out["step"]
+    print(f"policy_step_speedup_cold={tc / sc:.2f} policy_step_speedup_warm={tw / sw:.2f} (step {sc:.1f} us cold, "
+          f"{sw:.1f} warm; torch module path {tc:.1f} cold, {tw:.1f} warm; agent 0 of {Path(a.bundle).name})")
+
+
+if __name__ == "__main__":
+    main()
