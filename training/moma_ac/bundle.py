@@ -132,23 +132,26 @@ class AgentPolicy:
         ~250 us and this one ~50 us (warm ~70 / ~20 us; bench/policy_step.py)."""
         if self._step_inputs is None:
             self._step_inputs = self._step_plan()
-        x, layers = self._step_inputs
+        x, hidden, (head_weight_t, head_bias, head_buf) = self._step_inputs
         x[: self.input_obs_dim] = obs_padded
         x[self.input_obs_dim:] = omega_f32
         h = x
-        for weight_t, bias, buf in layers:
+        for weight_t, bias, buf in hidden:
             np.matmul(h, weight_t, out=buf)
             buf += bias
-            if buf is not layers[-1][2]:
-                np.maximum(buf, 0.0, out=buf)
+            np.maximum(buf, 0.0, out=buf)
             h = buf
-        return np.tanh(h)  # a new array: an answer is not overwritten by the next step
+        np.matmul(h, head_weight_t, out=head_buf)
+        head_buf += head_bias
+        return np.tanh(head_buf)  # a new array: an answer is not overwritten by the next step
 
     def _step_plan(self):
-        linears = list(self.trunk)[::2] + [self.head]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
-        layers = [(np.ascontiguousarray(m.weight.detach().numpy().T), m.bias.detach().numpy().copy(),
-                   np.zeros(m.out_features, dtype=np.float32)) for m in linears]
-        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), layers
+        """(input row, [(W^T, b, out buffer)] of the trunk's Linear layers, the same for the head), float32."""
+        def layer(m: torch.nn.Linear):
+            return (np.ascontiguousarray(m.weight.detach().numpy().T), m.bias.detach().numpy().copy(),
+                    np.zeros(m.out_features, dtype=np.float32))
+        hidden = [layer(m) for m in list(self.trunk)[::2]]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
+        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(self.head)
 
     @torch.no_grad()
     def __call__(self, obs_i, omega) -> np.ndarray:
@@ -222,9 +225,9 @@ def team_policy(agents: list[AgentPolicy], per_message: bool = False):
 
     def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
         out = np.zeros((obs.shape[0], len(agents), act_dim), dtype=np.float32)
+        w32 = np.asarray(w, dtype=np.float32)
         for i, agent in enumerate(agents):
             if per_message:
-                w32 = np.asarray(w, dtype=np.float32)
                 for b in range(obs.shape[0]):
                     out[b, i, : agent.spec.act_dim] = agent.step(obs[b, i, : agent.input_obs_dim], w32[b])
             else:

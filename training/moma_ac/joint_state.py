@@ -84,10 +84,9 @@ class ObservationDecoder:
 def as_float64(values) -> np.ndarray:
     """A JointState float64[] field (array.array('d') as rclpy delivers it, or any sequence) as a float64
     array, without a copy where the buffer allows."""
-    try:
-        return np.frombuffer(values, dtype=np.float64) if values.typecode == "d" else np.asarray(values, np.float64)
-    except AttributeError:
-        return np.asarray(values, dtype=np.float64)
+    if getattr(values, "typecode", None) == "d":
+        return np.frombuffer(values, dtype=np.float64)
+    return np.asarray(values, dtype=np.float64)
 
 
 def to_float64_field(values: np.ndarray) -> array:

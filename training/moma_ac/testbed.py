@@ -169,11 +169,10 @@ class MomaEnv:
                                         render_mode=render_mode)
             self.mamujoco = _mamujoco(task, gym_env)
         self.gym_env = gym_env
-        # step_arrays steps the MO-Gymnasium env itself and keeps the time limit here: its TimeLimit and
-        # OrderEnforcing wrappers cost about a third of an env step in Python (the evaluation bound)
+        # step_arrays steps the MO-Gymnasium env itself and keeps the time limit (spec.max_episode_steps)
+        # here: its TimeLimit and OrderEnforcing wrappers cost about a fifth of an env step in Python
         self._core = gym_env.unwrapped
-        self._max_episode_steps = max_episode_steps
-        self._needs_reset = True
+        self._was_reset = False
         self.task_id = task_id
         self._seed = seed
         model = gym_env.unwrapped.model
@@ -244,12 +243,12 @@ class MomaEnv:
         self.gym_env.reset(seed=seed)
         self.agents = list(self.possible_agents)
         self.episode_steps = 0
-        self._needs_reset = False
+        self._was_reset = True
         return self.observations()
 
     def step_arrays(self, actions: np.ndarray):
         """actions [n_agents, >= act_dim] in [-1, 1] (clipped). Returns obs, reward[d], terminated, truncated."""
-        if self._needs_reset:
+        if not self._was_reset:
             raise MomaError("step_arrays() before the first reset_arrays()")  # gymnasium's OrderEnforcing rule
         actions = np.asarray(actions, dtype=np.float64)
         for i, idx in enumerate(self._act_index):
@@ -257,7 +256,7 @@ class MomaEnv:
         np.clip(self._global_action, -1.0, 1.0, out=self._global_action)
         _, reward, terminated, _, _ = self._core.step(self._global_action)
         self.episode_steps += 1
-        truncated = self.episode_steps >= self._max_episode_steps  # gymnasium's TimeLimit rule
+        truncated = self.episode_steps >= self.spec.max_episode_steps  # gymnasium's TimeLimit rule
         if terminated or truncated:
             self.agents = []
         return self.observations(), np.array(reward, dtype=np.float64), bool(terminated), bool(truncated)
