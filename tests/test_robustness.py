@@ -39,12 +39,11 @@ def test_policy_node_refuses_a_bundle_for_another_task(actor_and_bundle):
 
 
 # --- 1. topics ----------------------------------------------------------------------------------
-def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):
+def start_agent_0_with_observation_sender(procs, lis, path):
+    """Agent 0 of the bundle, and send(stamp_s, names, position, velocity, run) publishing its observations."""
     from sensor_msgs.msg import JointState
     from moma_ac import testbed
     from moma_ac.joint_state import observation_fields
-    procs, lis = ros
-    _, path = actor_and_bundle
     procs.start("agent_0", policy_cmd(path, 0))
     pub = lis.node.create_publisher(JointState, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
     lis.wait_for(lambda: "moma_policy/agent_0" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
@@ -52,11 +51,18 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     names, pos, vel = observation_fields(spec, {j: 0.1 for j in spec.observed_joints},
                                          {j: 0.2 for j in spec.observed_joints})
 
-    def send(stamp, n=names, p=pos, v=vel):
+    def send(stamp, n=names, p=pos, v=vel, run=""):
         m = JointState()
-        m.header.stamp.sec = stamp
+        m.header.stamp.sec, m.header.frame_id = stamp, run
         m.name, m.position, m.velocity = list(n), [float(x) for x in p], [float(x) for x in v]
         pub.publish(m)
+    return send, names, pos, vel
+
+
+def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    send, names, pos, vel = start_agent_0_with_observation_sender(procs, lis, path)
 
     send(10)
     lis.wait_for(lambda: len(lis.actions[0]) == 1, 10, "an answer to a valid observation")
@@ -92,6 +98,31 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
         send(100 + k)
     lis.wait_for(lambda: lis.actions[0][-1][0] == (100 + 9_999) * 10 ** 9, 60, "the last flood message answered")
     assert procs.procs["agent_0"].poll() is None
+
+
+def test_a_dead_sims_late_observation_does_not_block_a_restarted_sim(ros, actor_and_bundle):
+    """Staleness is judged within one sim run (header.frame_id = the sim's run id): a late message of a killed
+    sim, with a higher stamp, must not make the agent refuse the new sim's next steps."""
+    procs, lis = ros
+    _, path = actor_and_bundle
+    send, *_ = start_agent_0_with_observation_sender(procs, lis, path)
+    answered = lambda k: lis.wait_for(lambda: len(lis.actions[0]) == k, 10, f"{k} answers")
+    send(50, run="sim_run=old")
+    answered(1)
+    send(0, run="sim_run=new")     # the restarted sim's first step
+    answered(2)
+    send(51, run="sim_run=old")    # the dead sim's last message, delivered late
+    answered(3)
+    send(1, run="sim_run=new")     # the new sim's next step: answered, not refused as older than 51
+    answered(4)
+    assert [a[0] for a in lis.actions[0]] == [50 * 10 ** 9, 0, 51 * 10 ** 9, 10 ** 9]
+    send(0, run="sim_run=new")     # within one run the out-of-order rule still holds
+    send(2, run="sim_run=new")
+    answered(6)
+    send(1, run="sim_run=new")
+    lis.wait_for(lambda: diag_of(lis, "moma_policy/agent_0").get("rejected_stale_observations") == "1", 15,
+                 "the out-of-order observation counted")
+    assert len(lis.actions[0]) == 6
 
 
 def test_sim_rejects_bad_actions_and_survives_a_flood(ros):

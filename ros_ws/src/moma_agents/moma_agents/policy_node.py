@@ -57,6 +57,7 @@ class PolicyNode(Node):
         self._set_policy(self.policy)
         self.counters = Counters(f"moma_policy/agent_{self.index}")
         self.last_stamp = -1
+        self.sim_run = ""  # header.frame_id (the sim process's run id) of the latest observation
         self.pub = self.create_publisher(JointState, graph.action_topic(ns, self.index), graph.LOCKSTEP)
         self.create_subscription(JointState, graph.observation_topic(ns, self.index), self.on_observation, graph.LOCKSTEP)
         self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
@@ -75,6 +76,8 @@ class PolicyNode(Node):
 
     def on_observation(self, msg: JointState) -> None:
         stamp = graph.stamp_to_ns(msg.header.stamp)
+        if msg.header.frame_id != self.sim_run:  # another sim process (restarted): its stamps start again; a
+            self.sim_run, self.last_stamp = msg.header.frame_id, -1  # dead one's late message then cannot block it
         # older than the last answered step: out of order, unless it is stamp 0, the first step of a
         # (re)started sim, which the sim re-sends until answered
         if stamp < self.last_stamp and stamp != 0:

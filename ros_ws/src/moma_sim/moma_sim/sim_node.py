@@ -1,6 +1,7 @@
 """sim_node: steps a MOMA-MuJoCo task (moma_ac.testbed) and talks to one policy node per agent.
 
-lockstep: publish every agent's observation (stamp = sim time), wait until each agent answered that
+lockstep: publish every agent's observation (stamp = sim time; header.frame_id = this sim process's run
+id, so that agents tell a restarted sim's stamps from a dead one's late messages), wait until each agent answered that
 stamp with the same preference tag, or action_timeout (then zero torque for the missing agent), step.
 realtime: a timer at the control rate steps with the latest action of each agent; an action older
 than action_timeout is replaced by zero torque.
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+import uuid
 from array import array
 from collections import deque
 
@@ -57,6 +59,9 @@ class SimNode(Node):
         # messages built once and refilled every step (publish serialises synchronously): no per-step
         # construction, and the constant joint names are set once
         self.obs_msgs = [JointState(name=list(e.names)) for e in self.encoders]
+        run_id = f"sim_run={uuid.uuid4().hex[:12]}"
+        for msg in self.obs_msgs:
+            msg.header.frame_id = run_id
         self.clock_msg, self.reward_msg = Clock(), Float32MultiArray()
         n, ns = self.spec.n_agents, self.namespace
         self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
