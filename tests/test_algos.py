@@ -8,6 +8,7 @@ from conftest import random_batch
 from moma_ac.algos import make_algo, make_config
 from moma_ac.algos.moma_td3 import joint_actions_per_agent, objective_weights, pick_target, relabel_preferences
 from moma_ac.buffer import ReplayBuffer
+from moma_ac import testbed
 from moma_ac.errors import MomaError
 from types import SimpleNamespace
 
@@ -161,6 +162,25 @@ def test_relabel_replaces_only_the_chosen_rows_with_simplex_points():
     # many draws: the first coordinate is uniform on [0, 1] (Dirichlet(1, 1)), mean 1/2, variance 1/12
     many = relabel_preferences({"w": torch.zeros(20000, 2)}, 1.0, torch.Generator().manual_seed(1))["w"][:, 0]
     assert abs(many.mean().item() - 0.5) < 0.01 and abs(many.var().item() - 1 / 12) < 0.005
+
+
+def test_relabel_draws_from_the_preference_prior():
+    b = random_batch(3, 5, 2, 2, B=10)
+    uniform = relabel_preferences(b, 0.5, torch.Generator().manual_seed(0))
+    ones = relabel_preferences(b, 0.5, torch.Generator().manual_seed(0), alpha=(1, 1))
+    assert torch.equal(uniform["w"], ones["w"])  # alpha = (1, 1) is the default, draw for draw
+    # Dirichlet(2, 4): first coordinate Beta(2, 4), mean 1/3, variance 2*4 / (6^2 * 7)
+    many = relabel_preferences({"w": torch.zeros(20000, 2)}, 1.0, torch.Generator().manual_seed(1), alpha=(2, 4))["w"]
+    assert torch.allclose(many.sum(1), torch.ones(20000))
+    assert abs(many[:, 0].mean().item() - 1 / 3) < 0.01 and abs(many[:, 0].var().item() - 8 / 252) < 0.003
+
+
+def test_preference_prior_must_be_one_positive_integer_per_objective():
+    spec = testbed.task_spec("HalfCheetah-2x3")
+    for bad in ((2,), (2, 0), (2, 4, 1)):
+        with pytest.raises(MomaError, match="preference_alpha"):
+            make_algo("moma-td3", spec, make_config("moma-td3", preference_alpha=bad))
+    make_algo("moma-td3", spec, make_config("moma-td3", preference_alpha=(2, 4)))
 
 
 def test_update_trains_on_relabelled_preferences():

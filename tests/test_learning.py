@@ -38,3 +38,17 @@ def test_resume_completes_run_without_duplicate_rows(tmp_path):
     assert all(e % 2 == 0 for e in episodes if e not in (rows_before[-1]["episode"], rows[-1]["episode"]))
     csv_lines = (tmp_path / "run" / "metrics.csv").read_text().strip().splitlines()
     assert len(csv_lines) == len(rows) + 1
+
+
+def test_training_episodes_draw_their_omega_from_the_preference_prior(tmp_path):
+    # 400 two-step episodes of random actions: one omega per episode, stored with each transition
+    def episode_omegas(alpha):
+        run = RunConfig(steps=800, seed=0, out=str(tmp_path / f"run{len(alpha)}"), task="Hopper-3x1", max_episode_steps=2)
+        trainer = Trainer(run, make_config("moma-td3", learning_starts=10_000, preference_alpha=alpha), progress=False)
+        for _ in range(400):
+            trainer.run_episode()
+        return trainer.buffer.w[: trainer.buffer.size : 2, 0]
+
+    uniform, prior = episode_omegas(()), episode_omegas((2, 4))
+    assert abs(uniform.mean() - 1 / 2) < 0.05 and abs(uniform.var() - 1 / 12) < 0.015
+    assert abs(prior.mean() - 1 / 3) < 0.05 and abs(prior.var() - 8 / 252) < 0.01

@@ -6,9 +6,16 @@ import numpy as np
 from .errors import MomaError
 
 
-def sample_simplex(rng: np.random.Generator, n_objectives: int, size: int | None = None) -> np.ndarray:
-    """Uniform on the simplex (Dirichlet(1, ..., 1)); float32, shape [d] or [size, d]."""
-    return rng.dirichlet(np.ones(n_objectives), size=size).astype(np.float32)
+def sample_simplex(rng: np.random.Generator, n_objectives: int, size: int | None = None,
+                   alpha: tuple[int, ...] = ()) -> np.ndarray:
+    """Dirichlet(alpha) on the simplex, uniform (alpha = 1, ..., 1) when alpha is empty; float32, [d] or [size, d]."""
+    return rng.dirichlet(np.asarray(alpha or np.ones(n_objectives), dtype=np.float64), size=size).astype(np.float32)
+
+
+def check_alpha(alpha: tuple[int, ...], n_objectives: int) -> None:
+    """A training preference prior: empty (uniform) or one positive integer per objective."""
+    if alpha and (len(alpha) != n_objectives or any(int(a) != a or a < 1 for a in alpha)):
+        raise MomaError(f"preference_alpha needs {n_objectives} positive integers (one per objective), got {list(alpha)}")
 
 
 def equally_spaced(n: int, n_objectives: int) -> np.ndarray:

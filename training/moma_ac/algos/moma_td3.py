@@ -17,6 +17,7 @@ import torch
 
 from ..errors import MomaError
 from ..networks import MultiHeadActor, VectorCritics
+from ..preferences import check_alpha
 
 
 OBJECTIVE_NORMS = ("none", "reward-std")
@@ -51,7 +52,9 @@ class TD3Config:
     n_critics: int = 2
     """number of centralised critics (2 = clipped double-Q)"""
     preference_relabel: float = 0.0
-    """fraction of each minibatch whose stored omega is replaced by a fresh uniform one (0 = the paper)"""
+    """fraction of each minibatch whose stored omega is replaced by a fresh one from the preference prior (0 = the paper)"""
+    preference_alpha: tuple = ()
+    """training preference prior Dirichlet(alpha), integers, one per objective, for episodes and relabelling (empty = uniform, the paper)"""
     objective_norm: str = "none"
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
     update_precision: str = "float32"
@@ -89,17 +92,21 @@ def pick_target(q_next: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     return q_next.gather(0, idx.view(1, -1, 1).expand(1, *q_next.shape[1:]))[0]
 
 
-def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator) -> dict[str, torch.Tensor]:
-    """Replace the omega of the first round(fraction * B) rows by fresh Dirichlet(1) samples.
+def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator,
+                        alpha: tuple[int, ...] = ()) -> dict[str, torch.Tensor]:
+    """Replace the omega of the first round(fraction * B) rows by fresh Dirichlet(alpha) samples (alpha empty: 1).
 
     Valid off-policy: the critic learns Q(o, a, w) of pi(., w) for any w from any transition, since the
     stored reward is the vector, and the target uses pi'(o', w) for the new w. Rows are already a
-    random sample, so taking the first ones is a random subset."""
+    random sample, so taking the first ones is a random subset. Integer alpha: Gamma(a) is a sum of a Exp(1)
+    draws, so the run's generator keeps it reproducible (torch's Gamma sampler takes no generator)."""
     k = round(fraction * b["w"].shape[0])
     if k == 0:
         return b
-    e = -torch.rand(k, b["w"].shape[1], generator=generator).clamp_min(1e-12).log()  # Exp(1) -> Dirichlet(1)
-    return {**b, "w": torch.cat([e / e.sum(1, keepdim=True), b["w"][k:]])}
+    alpha = alpha or (1,) * b["w"].shape[1]
+    e = -torch.rand(k, sum(alpha), generator=generator).clamp_min(1e-12).log()  # Exp(1) draws
+    g = torch.stack([part.sum(1) for part in e.split(list(alpha), dim=1)], dim=1)  # Gamma(alpha_j)
+    return {**b, "w": torch.cat([g / g.sum(1, keepdim=True), b["w"][k:]])}
 
 
 def objective_weights(reward: torch.Tensor, norm: str) -> torch.Tensor | None:
@@ -132,6 +139,7 @@ class MOMATD3:
 
     def __init__(self, obs_dim: int, act_dims: tuple[int, ...], n_objectives: int, config: TD3Config,
                  generator: torch.Generator | None = None):
+        check_alpha(config.preference_alpha, n_objectives)
         self.cfg = config
         self.n_agents, self.n_objectives = len(act_dims), n_objectives
         self.actor = MultiHeadActor(obs_dim, act_dims, n_objectives, config.hidden)
@@ -212,7 +220,7 @@ class MOMATD3:
 
     def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
         if self.cfg.preference_relabel > 0:
-            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator)
+            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, self.cfg.preference_alpha)
         self.critic_opt.zero_grad(set_to_none=True)
         with self.precision():
             loss_c = self.critic_loss(b)
