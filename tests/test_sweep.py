@@ -12,6 +12,7 @@ from scipy import stats
 
 from conftest import BIN, run_cli
 from moma_ac.algos import make_config
+from moma_ac.errors import MomaError
 from moma_ac.outer_loop import budgets, train_outer_loop
 from moma_ac.report import welch
 from moma_ac.training import RunConfig
@@ -24,6 +25,13 @@ def test_welch_equals_scipy_and_hand_dof():
     assert res["t"] == pytest.approx(ref.statistic) and res["p"] == pytest.approx(ref.pvalue)
     va, vb = np.var(a, ddof=1) / 4, np.var(b, ddof=1) / 5  # 1.6667/4, 10/5
     assert res["df"] == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 4))
+
+
+def test_outer_loop_refuses_a_preference_prior(tmp_path):
+    run = RunConfig(task="Hopper-3x1", steps=301, out=str(tmp_path / "outer"))
+    with pytest.raises(MomaError, match="fixed omega"):
+        train_outer_loop(run, make_config("moma-td3", preference_alpha=(2, 4)), grid_size=3, progress=False)
+    assert not (tmp_path / "outer").exists()  # refused before anything was written
 
 
 def test_outer_loop_splits_budget_and_covers_with_grid_policies(tmp_path):

@@ -11,6 +11,7 @@ import numpy as np
 from . import metrics
 from .algos import make_config
 from .io import atomic_write_json, ensure_writable_dir
+from .errors import MomaError
 from .preferences import equally_spaced
 from .testbed import check_task_id
 from .training import RunConfig, Trainer, write_metrics
@@ -24,6 +25,8 @@ def budgets(total_steps: int, grid_size: int) -> list[int]:
 
 def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resume: bool = False,
                      progress: bool = True) -> dict:
+    if algo_config is not None and algo_config.preference_alpha:
+        raise MomaError("outer-td3 trains one fixed omega per grid point (--grid-size): --preference-alpha does not apply")
     out = ensure_writable_dir(run.out)
     d = len(check_task_id(run.task).objectives)
     grid = equally_spaced(grid_size, d)
