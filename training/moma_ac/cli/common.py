@@ -52,6 +52,8 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv=None) -> No
     import signal
 
     signal.signal(signal.SIGTERM, _terminate)
+    # Ctrl-C / SIGINT too, even when started where SIGINT is ignored (a background job of a script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         code = main(argv)
     except MomaError as e:

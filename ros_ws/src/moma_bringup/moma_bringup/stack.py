@@ -81,7 +81,8 @@ def up(args) -> int:
         stop(procs)
 
 
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+# SIGINT explicitly too: a stack started as a script's background job inherits SIGINT ignored
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 def _interrupt(signum, frame):
