@@ -52,18 +52,24 @@ def _ros_graph(tmp_path, n_agents):
     return procs, listener
 
 
+def _close_ros_graph(procs, listener):
+    listener.close()
+    procs.close()
+    # pytest shows a teardown's output only when the test failed: the nodes' last lines, for a flaky timeout
+    for name in procs.procs:
+        print(f"--- {name} (last 20 lines) ---", *procs.log(name).splitlines()[-20:], sep="\n")
+
+
 @pytest.fixture
 def ros(tmp_path):
     """(processes, listener) on a fresh ROS_DOMAIN_ID for a 2-agent task; every process reaped after."""
     procs, listener = _ros_graph(tmp_path, 2)
     yield procs, listener
-    listener.close()
-    procs.close()
+    _close_ros_graph(procs, listener)
 
 
 @pytest.fixture
 def ros3(tmp_path):
     procs, listener = _ros_graph(tmp_path, 3)
     yield procs, listener
-    listener.close()
-    procs.close()
+    _close_ros_graph(procs, listener)
