@@ -53,7 +53,7 @@ class TD3Config:
     """number of centralised critics (2 = clipped double-Q)"""
     preference_relabel: float = 0.0
     """fraction of each minibatch whose stored omega is replaced by a fresh one from the preference prior (0 = the paper)"""
-    preference_alpha: tuple = ()
+    preference_alpha: tuple[int, ...] = ()
     """training preference prior Dirichlet(alpha), integers, one per objective, for episodes and relabelling (empty = uniform, the paper)"""
     objective_norm: str = "none"
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
