@@ -48,8 +48,34 @@ def test_sparsity_by_hand():
 
 
 def test_all_metrics_on_dominated_input():
-    m = metrics.all_metrics(np.array([[0.0, 0.0], [-1.0, -1.0], [0.0, 0.0]]))
+    w = equally_spaced(50, 2)
+    m = metrics.all_metrics(np.array([[0.0, 0.0], [-1.0, -1.0], [0.0, 0.0]]), w, np.zeros((50, 2)))
     assert m["cardinality"] == 1 and m["hv"] == pytest.approx(1e6)
+
+
+def test_paper_eum_is_the_conditioned_policys_own_utility_not_the_best_front_point():
+    """A team that gives (10, 0) at every omega except omega = (0, 1), where it gives (0, 10): its front offers
+    every omega its best point (EU_cs), but the paper's EUM scores what each omega actually got."""
+    w = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    got = np.array([[10.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    assert metrics.eum(w, got) == pytest.approx((10 + 5 + 10) / 3)
+    ignores_omega = np.array([[10.0, 0.0]] * 3)  # same point whatever omega says
+    assert metrics.eum(w, ignores_omega) == pytest.approx((10 + 5 + 0) / 3)
+    front = np.array([[10.0, 0.0], [0.0, 10.0]])
+    m = metrics.all_metrics(front, w, ignores_omega)
+    assert m["eu_cs"] == pytest.approx((10 + 5 + 10) / 3) and m["eum"] == pytest.approx(5.0)
+    assert m["consistency"] == pytest.approx(5.0 / (25 / 3))
+    with pytest.raises(ValueError, match="same shape"):
+        metrics.eum(w, got[:2])
+
+
+def test_consistency_of_zero_eu_cs_is_nan():
+    assert np.isnan(metrics.consistency(1.0, 0.0))
+
+
+def test_summary_line_names_every_metric():
+    line = metrics.summary_line({k: 1.0 for k in metrics.NAMES} | {"cardinality": 3})
+    assert [part.split("=")[0] for part in line.split()] == list(metrics.NAMES)
 
 
 def test_equally_spaced_weights():

@@ -96,10 +96,38 @@ def test_ray_sweep_resumes_after_kill_and_reports(tmp_path):
         assert int(r["seeds"]) == 2 and float(r["eum_mean"]) == pytest.approx(np.mean(eums))
     with open(out / "report" / "welch.csv") as f:
         tests = list(csv.DictReader(f))
-    assert sum(t["comparison"] == "method" for t in tests) == 2 * 4  # 2 tasks x (td3 vs ind) x 4 metrics
-    assert sum(t["comparison"] == "agents" for t in tests) == 2 * 4  # 2x3 vs 6x1, per method, 4 metrics
+    assert sum(t["comparison"] == "method" for t in tests) == 2 * 6  # 2 tasks x (td3 vs ind) x 6 metrics
+    assert sum(t["comparison"] == "agents" for t in tests) == 2 * 6  # 2x3 vs 6x1, per method, 6 metrics
     md = (out / "report" / "report.md").read_text()
     assert "| HalfCheetah-6x1 | ind-td3 | 2 | 300 |" in md and "| agents | HalfCheetah-2x3 vs HalfCheetah-6x1 |" in md
     for png in ("curves_HalfCheetah-2x3.png", "fronts_HalfCheetah-6x1.png"):
         data = (out / "report" / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_sweep_accepts_every_moma_train_option():
+    from moma_ac.cli.sweep import RUN_FLAGS_SET_BY_THE_SWEEP, build_parser as sweep_parser
+    from moma_ac.cli.train import build_parser as train_parser
+
+    flags = lambda p: {s for a in p._actions for s in a.option_strings}
+    per_run = {"--" + f.replace("_", "-") for f in RUN_FLAGS_SET_BY_THE_SWEEP} | {"--resume"}  # sweeps always resume
+    assert flags(train_parser()) - per_run <= flags(sweep_parser())
+
+
+def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
+    out = tmp_path / "sweep"
+    opts = ["--preference-relabel", "0.5", "--preference-alpha", "2", "4", "--objective-norm", "reward-std",
+            "--actor-partner-actions", "policy", "--update-precision", "bfloat16", "--utility-weights", "4"]
+    res = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--seeds", "1", "--steps", "120",
+                  "--eval-every-episodes", "5", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
+                  "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "1", "--no-progress",
+                  "--name", "shipped", *opts, "--out", out, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    cfg = json.loads((out / "HalfCheetah-2x3" / "shipped" / "seed_0" / "config.json").read_text())
+    assert cfg["run"]["algo"] == "moma-td3" and cfg["run"]["utility_weights"] == 4 and cfg["run"]["threads"] == 1
+    a = cfg["algo_config"]
+    assert (a["preference_relabel"], a["preference_alpha"], a["objective_norm"], a["actor_partner_actions"],
+            a["update_precision"], a["hidden"]) == (0.5, [2, 4], "reward-std", "policy", "bfloat16", [16])
+    bad = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--objective-norm", "nope",
+                  "--out", tmp_path / "bad")
+    assert bad.returncode == 2 and "objective_norm" in bad.stderr and not (tmp_path / "bad").exists()

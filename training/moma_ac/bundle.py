@@ -76,6 +76,14 @@ def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int
     return out
 
 
+def record_metrics(bundle: str | Path, metrics: dict, front: list) -> None:
+    """Replace the metrics and front recorded in a bundle's manifest (atomically; the weights and their
+    sha256 are untouched)."""
+    m = read_manifest(bundle)
+    m.update(metrics=metrics, front=front)
+    atomic_write_json(Path(bundle) / MANIFEST, m)
+
+
 def read_manifest(bundle: str | Path) -> dict:
     path = Path(bundle) / MANIFEST
     if not Path(bundle).is_dir():

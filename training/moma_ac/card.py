@@ -25,7 +25,7 @@ def training_command(cfg: dict) -> str:
     return "moma-train " + " ".join(args)
 
 
-def training_card(cfg: dict, rows: list[dict], metrics: dict, bundle_out: str, run_dir: str) -> str:
+def training_card(cfg: dict, rows: list[dict], metrics: dict, bundle_out: str, run_dir: str, plots: bool = True) -> str:
     run = cfg["run"]
     lines = [f"# {run['task']} {run['algo']} bundle (seed {run['seed']}, step {metrics.get('step', '?')})", "",
              "Reproduce (from the repository root, after `scripts/setup.sh`):", "",
@@ -35,12 +35,31 @@ def training_card(cfg: dict, rows: list[dict], metrics: dict, bundle_out: str, r
              "| parameter | value |", "|---|---|"]
     lines += [f"| {k} | {v} |" for k, v in cfg["algo_config"].items()]
     if rows:
-        lines += ["", f"Evaluations during training ({run['eval_weights']} omegas x {run['eval_episodes']} episodes):", "",
-                  "| step | EUM | HV | cardinality | wall s |", "|---|---|---|---|---|"]
-        lines += [f"| {r['step']} | {r['eum']:.1f} | {r['hv']:.4g} | {r['cardinality']} | {r.get('wall_s', '')} |"
-                  for r in rows]
+        lines += ["", f"Evaluations during training (coverage set: {run['eval_weights']} omegas; EUM: "
+                  f"{run.get('utility_weights', 50)} omegas; {run['eval_episodes']} episodes each):", "",
+                  "| step | eum | eu_cs | consistency | hv | cardinality | wall s |", "|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['step']} | {_cell(r, 'eum', '.1f')} | {_cell(r, 'eu_cs', '.1f')} | {_cell(r, 'consistency', '.3f')} "
+                  f"| {r['hv']:.4g} | {r['cardinality']} | {r.get('wall_s', '')} |" for r in rows]
     if metrics:
-        lines += ["", "This bundle (`metrics.json`, `front.png`; `moma-eval` reproduces them at `--threads "
-                  f"{metrics.get('eval_threads', 1)}`): EUM {metrics['eum']:.2f}, HV {metrics['hv']:.4g}, "
-                  f"cardinality {metrics['cardinality']}, sparsity {metrics['sparsity']:.4g}."]
+        lines += ["", bundle_metrics_paragraph(metrics, plots)]
     return "\n".join(lines) + "\n"
+
+
+def _cell(row: dict, key: str, spec: str) -> str:
+    return format(row[key], spec) if key in row else "—"  # evaluations recorded before the metric existed
+
+
+BUNDLE_PARAGRAPH = "This bundle ("
+
+
+def bundle_metrics_paragraph(metrics: dict, plots: bool = True) -> str:
+    """The card's last paragraph: the bundle's own metrics (rewritten when `moma-eval --record` re-records them)."""
+    values = ", ".join(f"{k} {_cell(metrics, k, spec)}" for k, spec in
+                       (("eum", ".2f"), ("eu_cs", ".2f"), ("consistency", ".3f"), ("hv", ".4g"), ("cardinality", "d"),
+                        ("sparsity", ".4g")))
+    if not plots:
+        return f"{BUNDLE_PARAGRAPH}the run's last evaluation, `manifest.json` metrics): {values} (eum: the paper's EUM)."
+    return (f"{BUNDLE_PARAGRAPH}`metrics.json`, `front.png`, `per_omega.png`; `moma-eval` reproduces them at `--threads "
+            f"{metrics.get('eval_threads', 1)}`): {values} (eum: the paper's EUM).\n\n"
+            "What each omega gives (return of each objective against omega_0, and the utility omega . V):\n\n"
+            "![per-omega returns](per_omega.png)")

@@ -1,6 +1,10 @@
-"""Coverage-set evaluation (DESIGN.md): 100 equally spaced omegas x 5 deterministic episodes.
+"""Coverage-set evaluation (DESIGN.md): 100 equally spaced omegas x 5 deterministic episodes, plus the
+paper's EUM set: the policy conditioned on each of 50 equally spaced omegas, 5 episodes each, from the same
+start states. A utility omega that is exactly a coverage-set omega reuses its episodes (with 100 and 50
+only the two extremes are shared); the others are evaluated.
 
-All episodes run as one batch: one batched policy call per step across every live episode.
+The coverage-set episodes run as one batch (one batched policy call per step across every live episode),
+the remaining utility episodes as a second one, so the coverage set does not depend on the EUM set.
 `policy(obs [B, n, o] float32, w [B, d] float32) -> actions [B, n, a]` (numpy).
 """
 from __future__ import annotations
@@ -23,9 +27,11 @@ class CoverageSet:
     returns: np.ndarray  # [W, d] mean undiscounted vector return per omega
     episode_returns: np.ndarray  # [W, E, d]
     front: np.ndarray  # undominated rows of `returns`
+    utility_weights: np.ndarray  # [U, d] the EUM omegas
+    utility_returns: np.ndarray  # [U, d] mean return of the policy conditioned on each
 
     def metrics(self) -> dict[str, float]:
-        return metrics.all_metrics(self.front)
+        return metrics.all_metrics(self.front, self.utility_weights, self.utility_returns)
 
 
 class EnvPool:
@@ -62,9 +68,10 @@ def run_episodes(policy: Policy, envs: list[testbed.MomaEnv], weights: np.ndarra
 
 def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_weight: int = 5, seed: int = EVAL_SEED,
              batch_size: int | None = None, pool: EnvPool | None = None, n_objectives: int | None = None,
-             max_episode_steps: int = 1000, workers: int = 1, policy_factory: Callable[[], Policy] | None = None
-             ) -> CoverageSet:
-    """Coverage set of `policy`. Episode e of every omega starts from reset(seed + e) (common random numbers).
+             max_episode_steps: int = 1000, workers: int = 1, policy_factory: Callable[[], Policy] | None = None,
+             n_utility_weights: int = metrics.UTILITY_WEIGHTS) -> CoverageSet:
+    """Coverage set and EUM set of `policy`. Episode e of every omega starts from reset(seed + e) (common
+    random numbers).
 
     batch_size: episodes stepped together (default all W*E; 1 = one episode at a time).
     workers > 1: the episodes are split over that many processes (MuJoCo stepping is the bound once the
@@ -73,19 +80,43 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
     Workers are spawned: a calling script needs the usual `if __name__ == "__main__":` guard.
     """
     d = n_objectives or len(testbed.check_task_id(task_id).objectives)
+    if workers > 1 and policy_factory is None:
+        raise ValueError("workers > 1 needs a picklable policy_factory")
+    pool = pool or EnvPool(task_id, max_episode_steps)
+
+    def mean_returns(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        jobs = [(k, e) for k in range(len(weights)) for e in range(episodes_per_weight)]
+        if not jobs:
+            return np.zeros((0, d)), np.zeros((0, episodes_per_weight, d))
+        if workers > 1:
+            rets = _run_parallel(policy_factory, task_id, max_episode_steps, weights, jobs, seed, batch_size, workers)
+        else:
+            rets = _run_jobs(policy, pool, weights, jobs, seed, batch_size)
+        ep = np.zeros((len(weights), episodes_per_weight, d))
+        for (k, e), r in zip(jobs, rets):
+            ep[k, e] = r
+        return ep.mean(axis=1), ep
+
     weights = equally_spaced(n_weights, d)
-    jobs = [(k, e) for k in range(n_weights) for e in range(episodes_per_weight)]
-    if workers > 1:
-        if policy_factory is None:
-            raise ValueError("workers > 1 needs a picklable policy_factory")
-        rets = _run_parallel(policy_factory, task_id, max_episode_steps, weights, jobs, seed, batch_size, workers)
-    else:
-        rets = _run_jobs(policy, pool or EnvPool(task_id, max_episode_steps), weights, jobs, seed, batch_size)
-    ep_returns = np.zeros((n_weights, episodes_per_weight, d))
-    for (k, e), r in zip(jobs, rets):
-        ep_returns[k, e] = r
-    means = ep_returns.mean(axis=1)
-    return CoverageSet(weights, means, ep_returns, metrics.pareto_front(means))
+    means, ep_returns = mean_returns(weights)
+    u_weights = equally_spaced(n_utility_weights, d) if n_utility_weights else np.zeros((0, d))
+    shared = [_row_index(weights, w) for w in u_weights]  # exactly equal omegas only
+    todo = np.array([w for w, k in zip(u_weights, shared) if k is None]).reshape(-1, d)
+    todo_means, _ = mean_returns(todo)
+    fresh = iter(todo_means)
+    u_returns = np.array([means[k] if k is not None else next(fresh) for k in shared]).reshape(-1, d)
+    return CoverageSet(weights, means, ep_returns, metrics.pareto_front(means), u_weights, u_returns)
+
+
+def evaluation_record(cs: CoverageSet) -> dict:
+    """What runs and bundles store of an evaluation besides its metrics (JSON-ready lists)."""
+    return {"front": cs.front.tolist(), "returns": cs.returns.tolist(),
+            "utility_weights": cs.utility_weights.tolist(), "utility_returns": cs.utility_returns.tolist()}
+
+
+def _row_index(rows: np.ndarray, row: np.ndarray) -> int | None:
+    hits = np.flatnonzero((rows == row).all(axis=1))
+    return int(hits[0]) if len(hits) else None
 
 
 def _run_jobs(policy, pool: EnvPool, weights, jobs, seed: int, batch_size: int | None) -> np.ndarray:

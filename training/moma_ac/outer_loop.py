@@ -1,6 +1,10 @@
 """Outer-loop MA-TD3 baseline: a grid of fixed omegas, one scalar MA-TD3 (reward omega.r, centralised
 critic) per omega, the step budget split across the grid. Its coverage set is the grid policies'
-mean vector returns, under the same evaluation protocol and metrics as the other methods."""
+mean vector returns, under the same evaluation protocol and metrics as the other methods.
+
+EUM (the utility of the policy conditioned on omega_i): the outer loop's policy for omega_i is the grid
+member trained for the grid omega nearest to omega_i (what a user deploying it would run); EU_cs takes
+the best member for each omega instead."""
 from __future__ import annotations
 
 import dataclasses
@@ -23,6 +27,13 @@ def budgets(total_steps: int, grid_size: int) -> list[int]:
     return [base + (1 if k < extra else 0) for k in range(grid_size)]
 
 
+def conditioned_returns(grid: np.ndarray, points: list, utility_weights: np.ndarray) -> np.ndarray:
+    """[U, d]: for each utility omega, the return of the member whose grid omega is nearest (first on ties)."""
+    grid = np.asarray(grid)[: len(points)]
+    nearest = np.linalg.norm(utility_weights[:, None, :] - grid[None, :, :], axis=-1).argmin(axis=1)
+    return np.asarray(points, dtype=np.float64)[nearest]
+
+
 def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resume: bool = False,
                      progress: bool = True) -> dict:
     if algo_config is not None and algo_config.preference_alpha:
@@ -30,6 +41,7 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
     out = ensure_writable_dir(run.out)
     d = len(check_task_id(run.task).objectives)
     grid = equally_spaced(grid_size, d)
+    u_weights = equally_spaced(run.utility_weights, d)
     algo_config = algo_config or make_config("moma-td3")
     atomic_write_json(out / "config.json", {"run": dataclasses.asdict(run), "algo_config": algo_config.to_dict(),
                                             "grid": grid.tolist()})
@@ -43,7 +55,9 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
         spent += steps
         points.append(row["returns"][0])
         front = metrics.pareto_front(np.array(points))
-        rows.append({"step": spent, "episode": k + 1, **metrics.all_metrics(front), "wall_s": 0.0,
-                     "front": front.tolist(), "returns": points.copy(), "grid": grid[: k + 1].tolist()})
+        u_returns = conditioned_returns(grid, points, u_weights)
+        rows.append({"step": spent, "episode": k + 1, **metrics.all_metrics(front, u_weights, u_returns), "wall_s": 0.0,
+                     "front": front.tolist(), "returns": points.copy(), "grid": grid[: k + 1].tolist(),
+                     "utility_weights": u_weights.tolist(), "utility_returns": u_returns.tolist()})
         write_metrics(out, rows)
     return rows[-1]

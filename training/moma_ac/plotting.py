@@ -44,3 +44,22 @@ def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | P
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return save(fig, path)
+
+
+def plot_per_omega(weights: np.ndarray, returns: np.ndarray, objectives, path: str | Path, title: str = "") -> Path:
+    """What each omega gives: the conditioned policy's mean return of every objective against omega_0,
+    and its utility omega . V beside it (the terms the paper's EUM averages)."""
+    plt = pyplot()
+    weights, returns = np.asarray(weights), np.asarray(returns)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
+    for j, name in enumerate(objectives):
+        axes[0].plot(weights[:, 0], returns[:, j], "o-", ms=3, label=name)
+    axes[1].plot(weights[:, 0], np.einsum("nd,nd->n", weights, returns), "o-", ms=3, c="tab:green")
+    axes[0].set_ylabel("mean return (5 episodes)")
+    axes[1].set_ylabel("utility omega . V")
+    for ax in axes:
+        ax.set_xlabel(f"omega_0 ({objectives[0]})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    return save(fig, path)

@@ -16,7 +16,9 @@ from .errors import MomaError
 from .io import atomic_write_text, ensure_writable_dir
 from .plotting import pyplot, save
 
-METRICS = ("eum", "hv", "cardinality", "sparsity")
+METRICS = metrics.NAMES
+HEADERS = {"eum": "EUM (paper's)", "eu_cs": "EU_cs", "consistency": "consistency", "hv": "HV",
+           "cardinality": "cardinality", "sparsity": "sparsity"}
 REFERENCE_ALGO = "moma-td3"
 
 
@@ -49,8 +51,15 @@ def load_runs(root: str | Path) -> list[dict]:
     return runs
 
 
+def final(run: dict, key: str) -> float:
+    """A metric of a run's last evaluation (nan where the run was recorded before the metric existed)."""
+    return run["rows"][-1].get(key, float("nan"))
+
+
 def fmt(mean: float, std: float, key: str) -> str:
-    return f"{mean:.3g} ({std:.3g})" if key == "hv" else f"{mean:.2f} ({std:.2f})"
+    if key in ("hv", "sparsity"):
+        return f"{mean:.3g} ({std:.3g})"
+    return f"{mean:.3f} ({std:.3f})" if key == "consistency" else f"{mean:.2f} ({std:.2f})"
 
 
 def group(runs):
@@ -63,7 +72,7 @@ def group(runs):
 def summary_rows(runs) -> list[dict]:
     rows = []
     for (task, algo), rs in sorted(group(runs).items()):
-        finals = {k: [r["rows"][-1][k] for r in rs] for k in METRICS}
+        finals = {k: [final(r, k) for r in rs] for k in METRICS}
         row = {"task": task, "algo": algo, "seeds": len(rs), "steps": min(r["rows"][-1]["step"] for r in rs)}
         for k in METRICS:
             row[f"{k}_mean"], row[f"{k}_std"] = float(np.mean(finals[k])), float(np.std(finals[k], ddof=1)) if len(rs) > 1 else 0.0
@@ -73,7 +82,7 @@ def summary_rows(runs) -> list[dict]:
 
 def welch_rows(runs) -> list[dict]:
     g = group(runs)
-    finals = {key: {k: [r["rows"][-1][k] for r in rs] for k in METRICS} for key, rs in g.items()}
+    finals = {key: {k: [final(r, k) for r in rs] for k in METRICS} for key, rs in g.items()}
     rows = []
     tasks = sorted({t for t, _ in g})
     for task in tasks:  # MOMA-TD3 vs each other method within a decomposition
@@ -105,13 +114,15 @@ def to_csv(rows: list[dict]) -> str:
 
 
 def markdown(summary: list[dict], tests: list[dict]) -> str:
+    names = " | ".join(HEADERS[k] for k in METRICS)
+    rule = "|---" * len(METRICS) + "|"
     lines = ["# Sweep report", "", "## Final metrics, mean (std) over seeds", "",
-             "| task | algo | seeds | steps | EUM | HV | cardinality | sparsity |", "|---|---|---|---|---|---|---|---|"]
+             f"| task | algo | seeds | steps | {names} |", "|---|---|---|---" + rule]
     for r in summary:
         cells = [fmt(r[f"{k}_mean"], r[f"{k}_std"], k) for k in METRICS]
         lines.append(f"| {r['task']} | {r['algo']} | {r['seeds']} | {r['steps']} | " + " | ".join(cells) + " |")
-    lines += ["", "## Two-sided Welch t-tests (p-values)", "", "| comparison | task | a | b | EUM | HV | cardinality | sparsity |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "## Two-sided Welch t-tests (p-values)", "", f"| comparison | task | a | b | {names} |",
+              "|---|---|---|---" + rule]
     by = {}
     for t in tests:
         by.setdefault((t["comparison"], t["task"], t["a"], t["b"] if t["comparison"] == "method" else t["algo"]), {})[t["metric"]] = t["p"]

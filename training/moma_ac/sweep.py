@@ -10,6 +10,7 @@ from pathlib import Path
 
 from .algos import OUTER_LOOP, make_config
 from .io import atomic_write_json
+from .metrics import NAMES
 
 
 @dataclass(frozen=True)
@@ -19,9 +20,10 @@ class Job:
     seed: int
     steps: int
     out: str
-    run_options: dict = field(default_factory=dict)  # RunConfig fields (eval settings, episode length)
+    run_options: dict = field(default_factory=dict)  # RunConfig fields (eval settings, episode length, threads)
     algo_options: dict = field(default_factory=dict)  # hyperparameter overrides
     grid_size: int = 5
+    method: str = ""  # the run directory's method name (default: algo)
 
 
 def job_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
@@ -35,26 +37,28 @@ def run_job(job: Job) -> dict:
     from .outer_loop import train_outer_loop
     from .training import RunConfig, Trainer
 
-    torch.set_num_threads(1)  # one CPU per Ray task
     done = Path(job.out) / "done.json"
     if done.is_file():
         return json.loads(done.read_text())
-    run = RunConfig(task=job.task, algo=job.algo, steps=job.steps, seed=job.seed, out=job.out, threads=1,
-                    **job.run_options)
+    run = RunConfig(task=job.task, algo=job.algo, steps=job.steps, seed=job.seed, out=job.out,
+                    **{"threads": 1, **job.run_options})  # one CPU per Ray task unless told otherwise
+    torch.set_num_threads(run.threads)
     algo_name = "moma-td3" if job.algo == OUTER_LOOP else job.algo
     config = make_config(algo_name, **job.algo_options)
     if job.algo == OUTER_LOOP:
         row = train_outer_loop(run, config, job.grid_size, resume=True, progress=False)
     else:
         row = Trainer(run, config, resume=(Path(job.out) / "checkpoint").exists(), progress=False).train()
-    summary = {"task": job.task, "algo": job.algo, "seed": job.seed, "steps": job.steps,
-               **{k: row[k] for k in ("eum", "hv", "cardinality", "sparsity")}}
+    summary = {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,
+               **{k: row[k] for k in NAMES}}
     atomic_write_json(done, summary)
     return summary
 
 
-def jobs_for(root, tasks, algos, seeds: int, steps: int, **kw) -> list[Job]:
-    return [Job(t, a, s, steps, str(job_dir(root, t, a, s)), **kw) for t in tasks for a in algos for s in range(seeds)]
+def jobs_for(root, tasks, algos, seeds: int, steps: int, name: str | None = None, **kw) -> list[Job]:
+    """One job per (task, algo, seed); `name` replaces the algorithm in the run directories (one algorithm)."""
+    return [Job(t, a, s, steps, str(job_dir(root, t, name or a, s)), method=name or a, **kw)
+            for t in tasks for a in algos for s in range(seeds)]
 
 
 def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:
@@ -79,7 +83,7 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
                 for f in ready:
                     j = futures.pop(f)
                     results[j.out] = ray.get(f)
-                    bar.set_postfix_str(f"{j.task} {j.algo} seed {j.seed}: EUM {results[j.out]['eum']:.0f}")
+                    bar.set_postfix_str(f"{j.task} {j.method or j.algo} seed {j.seed}: eum {results[j.out]['eum']:.0f}")
                     bar.update(1)
             bar.close()
         finally:

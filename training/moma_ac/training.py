@@ -16,15 +16,15 @@ from typing import Callable
 import numpy as np
 import torch
 
-from . import checkpoint, testbed
+from . import checkpoint, metrics, testbed
 from .algos import check_algo, make_algo, make_config
 from .buffer import ReplayBuffer
 from .errors import MomaError
-from .evaluation import EVAL_SEED, EnvPool, evaluate
+from .evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
 from .io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from .preferences import sample_simplex
 
-METRIC_FIELDS = ("step", "episode", "eum", "hv", "cardinality", "sparsity", "wall_s")
+METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -32,7 +32,7 @@ class RunConfig:
     task: str = "HalfCheetah-2x3"
     """task id (see moma_ac.testbed.TASKS)"""
     algo: str = "moma-td3"
-    """algorithm: moma-td3 or moma-ddpg"""
+    """algorithm: moma-td3, moma-ddpg, ind-td3 (IND MO-TD3 baseline) or outer-td3 (outer-loop MA-TD3 baseline)"""
     steps: int = 500_000
     """total environment steps"""
     seed: int = 0
@@ -42,7 +42,9 @@ class RunConfig:
     eval_every_episodes: int = 100
     """evaluate the coverage set every N training episodes (and at the end)"""
     eval_weights: int = 100
-    """equally spaced omegas in each evaluation"""
+    """equally spaced omegas of the coverage set in each evaluation"""
+    utility_weights: int = 50
+    """equally spaced omegas of the paper's EUM (the policy conditioned on each; also EU_cs's omegas)"""
     eval_episodes: int = 5
     """deterministic episodes per omega"""
     checkpoint_every: int = 50_000
@@ -55,7 +57,7 @@ class RunConfig:
     def __post_init__(self):
         testbed.check_task_id(self.task)
         check_algo(self.algo)
-        for name in ("steps", "eval_every_episodes", "eval_weights", "eval_episodes", "checkpoint_every", "max_episode_steps"):
+        for name in ("steps", "eval_every_episodes", "eval_weights", "utility_weights", "eval_episodes", "checkpoint_every", "max_episode_steps"):
             if getattr(self, name) <= 0:
                 raise MomaError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.threads < 0:
@@ -150,12 +152,12 @@ class Trainer:
         return lambda obs, w: policy(obs, np.ones((obs.shape[0], 1), dtype=np.float32))
 
     def evaluate(self) -> dict:
-        n_weights = self.run.eval_weights if self.fixed_omega is None else 1  # a fixed-omega member: one point
-        cs = evaluate(self.policy(), self.run.task, n_weights, self.run.eval_episodes,
+        member = self.fixed_omega is not None  # a fixed-omega outer-loop member: one point, no EUM set
+        cs = evaluate(self.policy(), self.run.task, 1 if member else self.run.eval_weights, self.run.eval_episodes,
                       seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps,
-                      n_objectives=self.spec.n_objectives)
+                      n_objectives=self.spec.n_objectives, n_utility_weights=0 if member else self.run.utility_weights)
         row = {"step": self.state["step"], "episode": self.state["episode"], **cs.metrics(),
-               "wall_s": round(self.state["wall_s"], 1), "front": cs.front.tolist(), "returns": cs.returns.tolist()}
+               "wall_s": round(self.state["wall_s"], 1), **evaluation_record(cs)}
         self.state["rows"].append(row)
         write_metrics(self.dir, self.state["rows"])
         if self.on_eval:

@@ -1,4 +1,5 @@
-"""moma-eval: coverage-set evaluation of a run or a bundle; prints EUM, HV, cardinality, sparsity."""
+"""moma-eval: evaluation of a run or a bundle: the coverage set (100 omegas) and the paper's EUM set (the policy
+conditioned on each of 50 omegas); prints eum, eu_cs, consistency, hv, cardinality, sparsity."""
 from __future__ import annotations
 
 import argparse
@@ -6,7 +7,8 @@ from pathlib import Path
 
 from .. import bundle
 from ..errors import MomaError
-from ..evaluation import EVAL_SEED, bundle_team_policy, evaluate
+from ..evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
+from ..metrics import summary_line
 from ..io import atomic_write_json
 from ..plotting import plot_front
 from ..training import actor_policy
@@ -18,13 +20,16 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-eval", description=__doc__,
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("target", help="run directory (moma-train --out) or bundle directory (moma-export --out)")
-    p.add_argument("--weights", type=int, default=100, help="equally spaced omegas")
+    p.add_argument("--weights", type=int, default=100, help="equally spaced omegas of the coverage set")
+    p.add_argument("--utility-weights", type=int, default=50, help="equally spaced omegas of the paper's EUM")
     p.add_argument("--episodes", type=int, default=5, help="deterministic episodes per omega")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="episode e starts from reset(seed + e)")
     p.add_argument("--batch-size", type=int, default=0, help="episodes stepped together (0 = all)")
     p.add_argument("--png", default=None, help="Pareto-front plot (default: TARGET/front.png)")
     p.add_argument("--json", default=None, help="write metrics and front as JSON here")
     p.add_argument("--workers", type=int, default=1, help="processes to split the episodes over (bundles only)")
+    p.add_argument("--record", action="store_true", help="bundles: write this evaluation into the bundle (manifest "
+                   "metrics, metrics.json, front.png, per_omega.png, TRAINING.md's metrics paragraph)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default); results are bit-stable "
                    "for a fixed thread count")
     args = p.parse_args(argv)
@@ -39,9 +44,9 @@ def main(argv=None) -> int:
     else:
         actor, spec, cfg, _ = load_run_actor(target)
         policy, task, objectives, title = actor_policy(actor), spec.task_id, spec.objectives, f"run {target.name}"
-    for name in ("weights", "episodes", "workers"):
+    for name in ("weights", "utility_weights", "episodes", "workers"):
         if getattr(args, name) <= 0:
-            raise MomaError(f"--{name} must be > 0")
+            raise MomaError(f"--{name.replace('_', '-')} must be > 0")
     factory = None
     if args.workers > 1:
         if not (target / bundle.MANIFEST).is_file():
@@ -49,16 +54,39 @@ def main(argv=None) -> int:
         import functools
         factory = functools.partial(bundle_team_policy, str(target))
     cs = evaluate(policy, task, args.weights, args.episodes, seed=args.seed, batch_size=args.batch_size or None,
-                  workers=args.workers, policy_factory=factory)
+                  workers=args.workers, policy_factory=factory, n_utility_weights=args.utility_weights)
     met = cs.metrics()
-    print(f"{task}  EUM={met['eum']:.2f}  HV={met['hv']:.4g}  cardinality={met['cardinality']}  "
-          f"sparsity={met['sparsity']:.4g}  ({args.weights} omegas x {args.episodes} episodes)")
+    print(f"{task}  {summary_line(met)}  ({args.weights} + {args.utility_weights} omegas x {args.episodes} episodes)")
+    if args.record:
+        if not (target / bundle.MANIFEST).is_file():
+            raise MomaError("--record writes into a bundle (moma-export the run first)")
+        record_bundle(target, task, objectives, met, cs, args)
     png = Path(args.png) if args.png else target / "front.png"
     plot_front(cs.returns, cs.front, objectives, png, title=f"{task} {title}")
     print(f"front plot: {png}")
     if args.json:
-        atomic_write_json(args.json, {**met, "task_id": task, "front": cs.front.tolist(), "returns": cs.returns.tolist()})
+        atomic_write_json(args.json, {**met, "task_id": task, **evaluation_record(cs)})
     return 0
+
+
+def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> None:
+    from ..card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
+    from ..io import atomic_write_text
+    from .export import write_bundle_evaluation
+
+    manifest = bundle.read_manifest(target)
+    metrics = {**met, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,
+               "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_threads": args.threads or None}
+    record = evaluation_record(cs)
+    bundle.record_metrics(target, metrics, record["front"])
+    write_bundle_evaluation(target, task, objectives, metrics, record,
+                            title=f"{task} {manifest['algorithm']} bundle, step {metrics['step']}")
+    card = target / "TRAINING.md"
+    if card.is_file():  # keep the card's training history; replace only its paragraph on the bundle's own metrics
+        text = card.read_text()
+        head = text.split(BUNDLE_PARAGRAPH)[0] if BUNDLE_PARAGRAPH in text else text.rstrip("\n") + "\n\n"
+        atomic_write_text(card, head + bundle_metrics_paragraph(metrics) + "\n")
+    print(f"recorded in {target}")
 
 
 def cli() -> None:

@@ -6,6 +6,7 @@ import dataclasses
 
 from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
 from ..outer_loop import train_outer_loop
+from ..metrics import summary_line
 from ..training import RunConfig, Trainer
 from .common import add_dataclass_flags, run_cli
 
@@ -35,8 +36,7 @@ def main(argv=None) -> int:
     else:
         row = Trainer(run, config, resume=args.resume, progress=not args.no_progress).train()
     if row:
-        print(f"final step={row['step']} EUM={row['eum']:.2f} HV={row['hv']:.4g} "
-              f"cardinality={row['cardinality']} sparsity={row['sparsity']:.4g}  ({run.out})")
+        print(f"final step={row['step']} {summary_line(row)}  ({run.out})")
     return 0
 
 

@@ -16,6 +16,7 @@ from std_msgs.msg import String
 from moma_ac import bundle as bundles
 from moma_ac.algos import make_config
 from moma_ac.errors import MomaError
+from moma_ac.metrics import NAMES, summary_line
 from moma_ac.training import RunConfig, Trainer
 from moma_common import graph
 from moma_common.spin import StartupError, check_parameters
@@ -47,19 +48,19 @@ class TrainerNode(Node):
     def export(self, row: dict) -> Path:
         t = self.trainer
         out = Path(t.run.out) / "bundles" / f"step_{row['step']:08d}"
-        metrics = {k: row[k] for k in ("eum", "hv", "cardinality", "sparsity", "step")}
+        metrics = {k: row[k] for k in (*NAMES, "step")}
         bundles.export(t.algo.actor, t.spec, out, algorithm=t.run.algo, steps=row["step"], seed=t.run.seed,
                        config=t.algo_config.to_dict(), metrics=metrics, front=row["front"])
         return out.resolve()
 
     def on_eval(self, row: dict) -> None:
-        summary = {k: row[k] for k in ("step", "episode", "eum", "hv", "cardinality", "sparsity", "wall_s")}
+        summary = {k: row[k] for k in ("step", "episode", *NAMES, "wall_s")}
         self.progress_pub.publish(String(data=json.dumps(summary)))
         final = row["step"] >= self.trainer.run.steps
         if self.export_mode == "each_eval" or final:
             path = self.export(row)
             self.bundle_pub.publish(String(data=str(path)))
-            self.get_logger().info(f"step {row['step']}: EUM {row['eum']:.1f} HV {row['hv']:.3g}; announced {path}")
+            self.get_logger().info(f"step {row['step']}: {summary_line(row)}; announced {path}")
 
 
 
