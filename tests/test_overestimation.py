@@ -22,11 +22,17 @@ def test_estimate_takes_min_over_twins_of_scalarised_value():
     assert scalarised_estimate(critics, np.zeros((2, 3)), np.zeros((2, 1)), w) == pytest.approx(4.0)  # min(5, 4)
 
 
-def test_summary_is_one_sided_t_test():
+def test_summary_reports_both_one_sided_tests_and_the_papers_direction_per_algorithm():
     e = [1.0, 2.0, 0.5, 3.0, -0.5]
     s = summarise(e)
     assert s["mean"] == pytest.approx(1.2) and s["std"] == pytest.approx(np.std(e, ddof=1))
-    assert s["p_value"] == pytest.approx(stats.ttest_1samp(e, 0, alternative="greater").pvalue)
+    assert s["p_greater"] == pytest.approx(stats.ttest_1samp(e, 0, alternative="greater").pvalue)
+    assert s["p_less"] == pytest.approx(stats.ttest_1samp(e, 0, alternative="less").pvalue)
+    assert s["p_greater"] < 0.5 < s["p_less"]  # a positive mean: evidence for optimism, none for conservatism
+    td3, ddpg = summarise(e, "moma-td3"), summarise(e, "moma-ddpg")
+    assert (td3["paper_alternative"], td3["p_paper"]) == ("less", s["p_less"])  # MOMA-TD3: conservative
+    assert (ddpg["paper_alternative"], ddpg["p_paper"]) == ("greater", s["p_greater"])  # MOMA-DDPG: optimistic
+    assert "p_paper" not in summarise(e, "ind-td3")
 
 
 def test_study_with_constant_critic_on_a_real_env():
@@ -43,4 +49,4 @@ def test_study_with_constant_critic_on_a_real_env():
     assert out["n"] == 4 and np.allclose(out["estimates"], 100.0, atol=1e-4)
     np.testing.assert_allclose(out["errors"], np.array(out["estimates"]) - np.array(out["realised"]))
     # Hopper's per-step utilities are O(1), so a 30-step discounted tail is far below 100: overestimation
-    assert all(abs(r) < 50 for r in out["realised"]) and out["p_value"] < 0.01
+    assert all(abs(r) < 50 for r in out["realised"]) and out["p_greater"] < 0.01 < 0.99 < out["p_less"]

@@ -128,6 +128,8 @@ def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
     a = cfg["algo_config"]
     assert (a["preference_relabel"], a["preference_alpha"], a["objective_norm"], a["actor_partner_actions"],
             a["update_precision"], a["hidden"]) == (0.5, [2, 4], "reward-std", "policy", "bfloat16", [16])
+    over = json.loads((out / "HalfCheetah-2x3" / "shipped" / "seed_0" / "overestimation.json").read_text())
+    assert over["n"] == 100 and over["paper_alternative"] == "less" and over["p_paper"] == over["p_less"]
     bad = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--objective-norm", "nope",
                   "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "objective_norm" in bad.stderr and not (tmp_path / "bad").exists()

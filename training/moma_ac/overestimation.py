@@ -1,8 +1,9 @@
 """Utility-overestimation study: how far the critic's omega-scalarised estimate is above the realised
 discounted utility. For a sampled omega and timestep t of a deterministic rollout:
     error = min_c w.Q_c(o_t, pi(o_t, w), w) - sum_{k >= t} gamma^(k - t) w.r_k
-(the min over twins for TD3, the single critic for DDPG). Reported as mean, std and the one-sided
-t-test p-value for mean > 0, as in the paper."""
+(the min over twins for TD3, the single critic for DDPG). Reported as mean, std and both one-sided
+t-test p-values (mean > 0: optimistic, mean < 0: conservative). The paper tests in the direction of its
+hypothesis for each algorithm: conservative for MOMA-TD3, optimistic for MOMA-DDPG (`PAPER_HYPOTHESIS`)."""
 from __future__ import annotations
 
 import numpy as np
@@ -19,13 +20,30 @@ def discounted_from(utilities: np.ndarray, t: int, gamma: float) -> float:
     return float((gamma ** np.arange(len(tail)) * tail).sum())
 
 
-def summarise(errors) -> dict[str, float]:
+# the one-sided alternative the paper tests for each algorithm (its hypothesis about the utility error)
+PAPER_HYPOTHESIS = {"moma-td3": "less", "moma-ddpg": "greater"}
+HYPOTHESIS_WORDS = {"less": "conservative (mean error < 0)", "greater": "optimistic (mean error > 0)"}
+
+
+def summarise(errors, algo: str | None = None) -> dict:
+    """mean, std, n and both one-sided p-values; with `algo`, which one is the paper's test for it."""
     from scipy import stats
 
     e = np.asarray(errors, dtype=np.float64)
-    res = stats.ttest_1samp(e, 0.0, alternative="greater")
-    return {"mean": float(e.mean()), "std": float(e.std(ddof=1)) if len(e) > 1 else 0.0,
-            "p_value": float(res.pvalue), "n": int(len(e))}
+    out = {"mean": float(e.mean()), "std": float(e.std(ddof=1)) if len(e) > 1 else 0.0, "n": int(len(e)),
+           "p_greater": float(stats.ttest_1samp(e, 0.0, alternative="greater").pvalue),
+           "p_less": float(stats.ttest_1samp(e, 0.0, alternative="less").pvalue)}
+    if algo in PAPER_HYPOTHESIS:
+        alt = PAPER_HYPOTHESIS[algo]
+        out.update(algo=algo, paper_alternative=alt, paper_hypothesis=HYPOTHESIS_WORDS[alt], p_paper=out[f"p_{alt}"])
+    return out
+
+
+def describe(res: dict) -> str:
+    """One line: the error and both one-sided tests, the paper's marked."""
+    mark = lambda alt: " (the paper's test)" if res.get("paper_alternative") == alt else ""
+    return (f"utility error mean {res['mean']:.2f} std {res['std']:.2f} (n={res['n']}); one-sided p: "
+            f"optimistic (> 0) {res['p_greater']:.3g}{mark('greater')}, conservative (< 0) {res['p_less']:.3g}{mark('less')}")
 
 
 @torch.no_grad()
@@ -39,7 +57,7 @@ def scalarised_estimate(critics: VectorCritics, obs: np.ndarray, actions: np.nda
 
 @torch.no_grad()
 def study(actor, critics, task_id: str, n_samples: int = 100, gamma: float = 0.99, seed: int = 0,
-          max_episode_steps: int = 1000) -> dict:
+          max_episode_steps: int = 1000, algo: str | None = None) -> dict:
     rng = np.random.default_rng(seed)
     env = make(task_id, max_episode_steps=max_episode_steps)
     d = env.spec.n_objectives
@@ -62,4 +80,4 @@ def study(actor, critics, task_id: str, n_samples: int = 100, gamma: float = 0.9
         estimates.append(scalarised_estimate(critics, observations[t], actions[t], w))
         realised.append(discounted_from(utilities, t, gamma))
     errors = [e - r for e, r in zip(estimates, realised)]
-    return {**summarise(errors), "errors": errors, "estimates": estimates, "realised": realised}
+    return {**summarise(errors, algo), "errors": errors, "estimates": estimates, "realised": realised}

@@ -35,6 +35,7 @@ def run_job(job: Job) -> dict:
     import torch
 
     from .outer_loop import train_outer_loop
+    from .overestimation import PAPER_HYPOTHESIS, study
     from .training import RunConfig, Trainer
 
     done = Path(job.out) / "done.json"
@@ -48,7 +49,13 @@ def run_job(job: Job) -> dict:
     if job.algo == OUTER_LOOP:
         row = train_outer_loop(run, config, job.grid_size, resume=True, progress=False)
     else:
-        row = Trainer(run, config, resume=(Path(job.out) / "checkpoint").exists(), progress=False).train()
+        trainer = Trainer(run, config, resume=(Path(job.out) / "checkpoint").exists(), progress=False)
+        row = trainer.train()
+        if job.algo in PAPER_HYPOTHESIS:  # the paper's utility-overestimation study of every centralised-critic run
+            a = trainer.algo
+            res = study(a.actor, a.critics, job.task, gamma=a.cfg.gamma, max_episode_steps=run.max_episode_steps,
+                        algo=job.algo)
+            atomic_write_json(Path(job.out) / "overestimation.json", res)
     summary = {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,
                **{k: row[k] for k in NAMES}}
     atomic_write_json(done, summary)
@@ -56,9 +63,10 @@ def run_job(job: Job) -> dict:
 
 
 def jobs_for(root, tasks, algos, seeds: int, steps: int, name: str | None = None, **kw) -> list[Job]:
-    """One job per (task, algo, seed); `name` replaces the algorithm in the run directories (one algorithm)."""
+    """One job per (task, algo, seed), seed-major (seed 0 of every method first, so the first runs to finish
+    already compare every method); `name` replaces the algorithm in the run directories (one algorithm)."""
     return [Job(t, a, s, steps, str(job_dir(root, t, name or a, s)), method=name or a, **kw)
-            for t in tasks for a in algos for s in range(seeds)]
+            for s in range(seeds) for t in tasks for a in algos]
 
 
 def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:

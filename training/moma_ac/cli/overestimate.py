@@ -5,7 +5,8 @@ import argparse
 from pathlib import Path
 
 from ..errors import MomaError
-from ..overestimation import study
+from ..io import atomic_write_json
+from ..overestimation import describe, study
 from .common import run_cli
 from .export import load_run
 
@@ -15,14 +16,17 @@ def main(argv=None) -> int:
     p.add_argument("run")
     p.add_argument("--samples", type=int, default=100)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, help="write the result (summary, errors, estimates, realised) here")
     a = p.parse_args(argv)
     algo, spec, cfg, _ = load_run(Path(a.run))
     if cfg["run"]["algo"] not in ("moma-td3", "moma-ddpg"):
         raise MomaError("the overestimation study needs a moma-td3 or moma-ddpg run (a centralised critic)")
     res = study(algo.actor, algo.critics, spec.task_id, a.samples, gamma=algo.cfg.gamma, seed=a.seed,
-                max_episode_steps=cfg["run"]["max_episode_steps"])
-    print(f"{spec.task_id} {cfg['run']['algo']}: utility error mean {res['mean']:.2f} std {res['std']:.2f} "
-          f"one-sided p {res['p_value']:.3g} (n={res['n']})")
+                max_episode_steps=cfg["run"]["max_episode_steps"], algo=cfg["run"]["algo"])
+    print(f"{spec.task_id} {cfg['run']['algo']}: {describe(res)}")
+    print(f"the paper's hypothesis for {res['algo']}: {res['paper_hypothesis']}; p = {res['p_paper']:.3g}")
+    if a.json:
+        atomic_write_json(a.json, res)
     return 0
 
 

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The paper's comparison (issue 16) at the paper's budget: HalfCheetah-2x3, 500k steps per run, the full
+# evaluation protocol, two runs at a time (one CPU each), with moma-sweep. Runs live in $RUNS (not committed:
+# checkpoints hold the replay buffer); `results/paper-study/run.sh collect` copies each finished run's
+# config.json, metrics.csv/json, overestimation.json and done.json into results/paper-study/runs/, where
+# `moma-report results/paper-study/runs --out results/paper-study` reads them. Rerun after a stop: finished runs
+# are skipped (done.json, here or in runs/), interrupted ones resume from their last checkpoint when $RUNS
+# still holds it. STATUS.md says what is done, running and left.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+. .venv/bin/activate
+RUNS=${RUNS:-runs/paper-study}
+KEEP=results/paper-study/runs
+
+collect() {
+  [ -d "$RUNS" ] || return 0
+  find "$RUNS" -name done.json | while read -r done; do
+    run=$(dirname "$done"); dest="$KEEP/${run#"$RUNS"/}"
+    mkdir -p "$dest"
+    (cd "$run" && find . \( -name config.json -o -name 'metrics.*' -o -name overestimation.json -o -name done.json \) \
+       -not -path '*/checkpoint/*' -print0 | xargs -0 -I{} cp --parents {} "$OLDPWD/$dest/")
+  done
+}
+if [ "${1:-}" = collect ]; then collect; exit 0; fi
+
+# a run committed as finished is not run again in a fresh checkout
+[ -d "$KEEP" ] && find "$KEEP" -name done.json | while read -r d; do
+  rel=${d#"$KEEP"/}; mkdir -p "$RUNS/$(dirname "$rel")"; [ -f "$RUNS/$rel" ] || cp "$d" "$RUNS/$rel"; done
+
+common=(--tasks HalfCheetah-2x3 --steps 500000 --cpus 2 --threads 1 --out "$RUNS")
+# 1. the paper's four methods with their defaults (the paper's update), seed-major: seeds 0-2
+moma-sweep "${common[@]}" --algos moma-td3,moma-ddpg,ind-td3,outer-td3 --grid-size 5 --seeds 3; collect
+# 2. MOMA-TD3 with the defaults: seeds 3-4
+moma-sweep "${common[@]}" --algos moma-td3 --seeds 5; collect
+# 3. MOMA-TD3 with the shipped configuration (bf16 update, as shipped), seeds 0-4
+moma-sweep "${common[@]}" --algos moma-td3 --name moma-td3-shipped --seeds 5 --preference-relabel 0.5 \
+  --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --update-precision bfloat16
+collect
