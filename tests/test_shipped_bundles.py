@@ -5,6 +5,8 @@ import json
 import numpy as np
 import pytest
 
+from moma_ac.metrics import NAMES
+
 from conftest import REPO, run_cli
 from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
 
@@ -14,7 +16,11 @@ SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json"
 def test_the_three_bundles_are_shipped_with_their_records():
     assert [p.name for p in SHIPPED] == ["HalfCheetah-2x3", "Hopper-3x1", "Walker2d-2x3"]
     for b in SHIPPED:
-        assert (b / "metrics.json").is_file() and (b / "front.png").is_file() and (b / "TRAINING.md").is_file(), b
+        for f in ("metrics.json", "front.png", "per_omega.png", "TRAINING.md"):
+            assert (b / f).is_file(), (b, f)
+        manifest, recorded = json.loads((b / "manifest.json").read_text()), json.loads((b / "metrics.json").read_text())
+        assert {k: manifest["metrics"][k] for k in NAMES} == {k: recorded[k] for k in NAMES}, b
+        assert f"eum {recorded['eum']:.2f}" in (b / "TRAINING.md").read_text(), b
 
 
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
@@ -25,7 +31,8 @@ def test_moma_eval_reproduces_recorded_metrics(bundle, tmp_path):
                   timeout=900)
     assert out.returncode == 0, out.stderr
     got = json.loads((tmp_path / "m.json").read_text())
-    for k in ("eum", "hv", "cardinality", "sparsity"):
+    assert set(NAMES) <= set(recorded)
+    for k in NAMES:
         assert got[k] == pytest.approx(recorded[k], rel=1e-9), k
 
 
