@@ -21,14 +21,14 @@ path, per_omega, steps, png = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), s
 mcap = sys.argv[5] if len(sys.argv) > 5 else None
 manifest = bundles.read_manifest(path)
 omegas = [(0.9, 0.1), (0.1, 0.9)]
-env = {**os.environ, "ROS_DOMAIN_ID": os.environ.get("ROS_DOMAIN_ID", "42"), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+env = dict(os.environ)  # the stack, the recorder and this node share the user's ROS environment (ROS defaults if unset)
 recorder = None
 if mcap:  # started first, so it subscribes before the first step
     recorder = subprocess.Popen([sys.executable, "-m", "moma_bringup.record", "--out", mcap], env=env)
 stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", manifest["task_id"],
                           "--bundle", path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
                           "--preference", *map(str, omegas[0])], env=env, stdout=subprocess.DEVNULL)
-rclpy.init(domain_id=int(env["ROS_DOMAIN_ID"]))
+rclpy.init()
 node = rclpy.create_node("moma_demo")
 pref = node.create_publisher(Float32MultiArray, graph.preference_topic("/moma"), graph.LATCHED)
 inbox, live, labels = [], [], []

@@ -79,7 +79,7 @@ class Listener:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node("moma_test_listener", context=self.ctx)
-        self.episodes, self.actions, self.diag = [], defaultdict(list), {}
+        self.episodes, self.actions, self.diag, self.levels = [], defaultdict(list), {}, {}
         self.cond = threading.Condition()
         self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.EPISODES)
         for i in range(n_agents):
@@ -87,6 +87,11 @@ class Listener:
                                           lambda m, i=i: self._on_action(i, m), graph.LOCKSTEP)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
+        self.active_pub = self.node.create_publisher(Float32MultiArray, graph.active_preference_topic(namespace),
+                                                     graph.LATCHED)  # as the owner (the sim) would, for agent-only tests
+        # what `ros2 topic pub`, rqt and Foxglove publish with: volatile
+        self.volatile_pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace),
+                                                            graph.PREFERENCE_IN)
         self.bundle_pub = self.node.create_publisher(String, graph.bundle_topic(namespace), graph.LATCHED)
         self.Float32MultiArray, self.String, self.graph = Float32MultiArray, String, graph
         self.executor = SingleThreadedExecutor(context=self.ctx)
@@ -112,7 +117,11 @@ class Listener:
         self._notify(lambda: self.actions[i].append((stamp, m.header.frame_id, list(m.effort))))
 
     def _on_diag(self, m):
-        self._notify(lambda: [self.diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status])
+        def store():
+            for s in m.status:
+                self.diag[s.name] = {k.key: k.value for k in s.values}
+                self.levels[s.name] = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
+        self._notify(store)
 
     def wait_for(self, predicate, timeout: float, what: str):
         with self.cond:
@@ -121,6 +130,12 @@ class Listener:
 
     def publish_preference(self, values):
         self.pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
+
+    def publish_active_preference(self, values):
+        self.active_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
+
+    def publish_volatile_preference(self, values):
+        self.volatile_pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
 
     def publish_bundle(self, path):
         self.bundle_pub.publish(self.String(data=str(path)))

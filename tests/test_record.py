@@ -24,7 +24,7 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
     out = tmp_path / "run.mcap"
     rec = procs.start("record", [sys.executable, "-m", "moma_bringup.record", "--out", str(out)])
-    sim = procs.start("sim", sim_cmd(episodes=1, max_episode_steps=40, seed=2))
+    sim = procs.start("sim", sim_cmd(episodes=1, max_episode_steps=40, seed=2, preference=[0.6, 0.4]))
     obs0, act1 = lis.graph.observation_topic("/moma", 0), lis.graph.action_topic("/moma", 1)
     # agents start once the recorder subscribed (sim + listener + recorder on each action topic)
     wait_graph(lambda: lis.node.count_subscribers(act1) >= 3 and lis.node.count_subscribers(obs0) >= 1, 30,

@@ -81,8 +81,8 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     def counted(key, k):  # latched topics keep depth 1: each message is delivered before the next
         lis.wait_for(lambda: diag_of(lis, "moma_policy/agent_0").get(key) == str(k), 15, f"{key} == {k}")
 
-    for k, bad in enumerate(([], [1.0], [float("nan"), 1.0]), start=1):
-        lis.publish_preference(bad)
+    for k, bad in enumerate(([], [1.0], [float("nan"), 1.0]), start=1):  # agents check their owner's omega too
+        lis.publish_active_preference(bad)
         counted("rejected_preferences", k)
     truncated = tmp_path / "truncated"
     import shutil
@@ -187,7 +187,8 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
             if line.startswith("[stack] started agent_1 (pid "):
                 victim = int(line.split("pid ")[1].rstrip(")\n"))
         assert victim, lines
-        assert "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in lines[0] and "ROS_DOMAIN_ID=" in lines[0]
+        # the stack runs where ROS puts it and says so: the user's domain, ROS's default discovery range
+        assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET" in lines[0], lines[0]
         time.sleep(2.0)  # let it run a moment (not a synchronisation: any time would do)
         os.kill(victim, signal.SIGKILL)
         rest, _ = stack.communicate(timeout=60)

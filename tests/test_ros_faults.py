@@ -50,11 +50,12 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
     steps_then = int(lis.diag["moma_sim"]["steps"])
     n_before = len(lis.actions[1])
     t0 = time.monotonic()
-    procs.start("agent_1_restarted", policy_cmd(hopper_bundle, 1))
+    procs.start("agent_1_restarted", policy_cmd(hopper_bundle, 1, initial_preference=[1.0, 0.0]))
     lis.wait_for(lambda: len(lis.actions[1]) > n_before + 5, 60, "the restarted agent 1 answering")
     rejoin_s = time.monotonic() - t0
-    # transient_local: the restarted process gets omega (0.3, 0.7) without anyone publishing it again (its
-    # very first answers may precede that delivery; the sim re-asks such steps until the agents agree)
+    # the owner (the sim) republishes omega latched: the restarted process gets (0.3, 0.7), not its own
+    # initial_preference (1, 0), without anyone publishing it again (its very first answers may precede that
+    # delivery; the sim re-asks such steps until the agent acts with the owner's omega)
     lis.wait_for(lambda: lis.actions[1][-1][1] == "omega=0.300000012,0.699999988", 10,
                  "the restarted agent on the latched omega")
     assert int(lis.diag["moma_sim"]["steps"]) >= steps_then

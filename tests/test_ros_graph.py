@@ -1,6 +1,8 @@
 """ROS graph tests: real sim and policy processes, each test on its own ROS_DOMAIN_ID."""
 import shutil
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -52,7 +54,7 @@ def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
     procs, lis = ros
     _, path = actor_and_bundle
     omega, seed, steps, k = [0.7, 0.3], 5, 150, 2
-    procs.start("sim", sim_cmd(seed=seed, episodes=k, max_episode_steps=steps))
+    procs.start("sim", sim_cmd(seed=seed, episodes=k, max_episode_steps=steps, preference=omega))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=omega))
     lis.wait_for(lambda: len(lis.episodes) == k, 90, f"{k} episodes")
@@ -66,7 +68,7 @@ def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
 def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundle):
     procs, lis = ros
     _, path = actor_and_bundle
-    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=1000))
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=3000, preference=[1.0, 0.0]))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
@@ -76,8 +78,8 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
     bads = ([1.0, 2.0, 3.0], [float("nan"), 1.0], [float("inf"), 1.0], [-1.0, 2.0], [0.0, 0.0])
     for k, bad in enumerate(bads, start=1):  # one at a time: the latched topic keeps depth 1
         lis.publish_preference(bad)
-        lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_preferences") == str(k)
-                                 for i in range(2)), 10, f"rejected_preferences == {k} in /diagnostics")
+        lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("rejected_preferences") == str(k), 10,
+                     f"the owner (sim) rejected {k} preference(s), in /diagnostics")
     lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode")
     switch = []
     for i in range(2):
@@ -106,11 +108,15 @@ def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
     lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
     node = lis.node
     for i in range(2):
+        # node names travel on their own discovery topic and can lag the data path: wait (bounded) for them
+        deadline = time.monotonic() + 20
+        while (f"moma_policy_{i}", "/") not in node.get_node_names_and_namespaces() and time.monotonic() < deadline:
+            time.sleep(0.05)
         subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(f"moma_policy_{i}", "/")}
         pubs = {t for t, _ in node.get_publisher_names_and_types_by_node(f"moma_policy_{i}", "/")}
         assert f"/moma/agent_{i}/observation" in subs
         assert not any("observation" in t and f"agent_{i}/" not in t for t in subs), subs
-        assert subs <= {f"/moma/agent_{i}/observation", "/moma/preference", "/moma/policy_bundle",
+        assert subs <= {f"/moma/agent_{i}/observation", "/moma/active_preference", "/moma/policy_bundle",
                         "/parameter_events"}, subs
         assert {t for t in pubs if "agent_" in t} == {f"/moma/agent_{i}/action"}
 
@@ -142,6 +148,7 @@ def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, sec
     procs, lis = ros
     _, path = actor_and_bundle
     procs.start("agent_0", policy_cmd(path, 0))
+    procs.start("sim", sim_cmd(task="HalfCheetah-2x3", episodes=0, max_episode_steps=100000))  # omega's owner
     env = procs.env
     bin_ = REPO / ".venv/bin"
     out = subprocess.run([str(bin_ / "moma-pref"), "0.2", "0.8", "--wait", "20"], env=env, capture_output=True,
@@ -218,3 +225,52 @@ def test_launch_file_uses_the_launcher_defaults():
     assert stack.defaults is defaults
     installed = REPO / "ros_ws/install/moma_bringup/share/moma_bringup/launch/stack.launch.py"
     assert installed.is_file()  # colcon installs it for `ros2 launch moma_bringup stack.launch.py`
+
+
+def test_volatile_publishers_and_param_set_change_omega_and_the_owner_validates(ros, actor_and_bundle):
+    """`ros2 topic pub` (volatile by default in Jazzy), rqt and Foxglove publish volatile: the owner (the sim)
+    matches them. `ros2 param set /moma_sim preference ...` is the SetParameters service: a bad value is
+    refused with a reason and changes nothing."""
+    from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 20, 120, "stepping")
+    on_both = lambda omega: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("omega") == omega for i in range(2))
+    lis.wait_for(lambda: lis.node.count_subscribers("/moma/preference") >= 1, 20, "the owner's subscription")
+    lis.publish_volatile_preference([0.8, 0.2])
+    lis.wait_for(lambda: on_both("[0.8, 0.2]"), 15, "omega (0.8, 0.2) from a volatile publisher on both agents")
+    client = lis.node.create_client(SetParameters, "/moma_sim/set_parameters")
+    assert client.wait_for_service(timeout_sec=20)
+
+    def param_set(values):
+        value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=values)
+        fut = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name="preference", value=value)]))
+        lis.wait_for(lambda: fut.done(), 20, "the SetParameters answer")
+        return fut.result().results[0]
+
+    bad = param_set([-1.0, 2.0])
+    assert not bad.successful and "negative" in bad.reason
+    good = param_set([1.0, 3.0])
+    assert good.successful, good.reason
+    lis.wait_for(lambda: on_both("[0.25, 0.75]"), 15, "omega (0.25, 0.75) from ros2 param set on both agents")
+    lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("preference") == "[0.25, 0.75]", 10, "the owner's omega")
+    assert lis.diag["moma_sim"]["rejected_preferences"] == "1"
+
+
+def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ros, actor_and_bundle):
+    """No mixed omegas: agent 1 cannot hear the owner (its active_preference remapped away) and keeps its
+    initial omega; after the re-ask window the sim zeroes its torque every step and /diagnostics says ERROR."""
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000, action_timeout=0.1))
+    procs.start("agent_0", policy_cmd(path, 0))
+    deaf = policy_cmd(path, 1, initial_preference=[1.0, 0.0]) + ["-r", "/moma/active_preference:=/elsewhere"]
+    procs.start("agent_1", deaf)
+    lis.wait_for(lambda: int(lis.diag.get("moma_sim/agent_1", {}).get("preference_disagreements", 0)) >= 5, 60,
+                 "the sim zeroing agent 1's torque")
+    lis.wait_for(lambda: lis.levels.get("moma_sim/agent_1") == 2, 10, "ERROR for agent 1 in /diagnostics")
+    assert lis.levels.get("moma_sim/agent_0") == 0 and "preference_disagreements" not in lis.diag["moma_sim/agent_0"]

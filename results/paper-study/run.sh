@@ -8,6 +8,10 @@
 # still holds it. STATUS.md says what is done, running and left.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+# lowest CPU priority (inherited by Ray and its workers): tests and benchmarks run beside it get the CPU first.
+# Never SIGSTOP the Ray workers: after a pause of minutes the raylet's keepalive watchdog kills them (seen in
+# session 7: "RPC error: keepalive watchdog timeout"; the runs then resume from their last checkpoint).
+renice -n 19 $$ >/dev/null
 . .venv/bin/activate
 RUNS=${RUNS:-runs/paper-study}
 KEEP=results/paper-study/runs

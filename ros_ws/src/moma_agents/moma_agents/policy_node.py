@@ -1,6 +1,6 @@
 """policy_node: one agent's decentralised actor head, conditioned on the preference omega.
 
-Sees only its own observation topic, the preference and its own bundle file (manifest.json +
+Sees only its own observation topic, the active preference (from its owner, the sim) and its own bundle file (manifest.json +
 agent_<i>.safetensors). Answers each observation with torques stamped with the observation's stamp;
 header.frame_id carries the omega it acted with (moma_ac.joint_state.preference_tag).
 """
@@ -60,7 +60,8 @@ class PolicyNode(Node):
         self.sim_run = ""  # header.frame_id (the sim process's run id) of the latest observation
         self.pub = self.create_publisher(JointState, graph.action_topic(ns, self.index), graph.LOCKSTEP)
         self.create_subscription(JointState, graph.observation_topic(ns, self.index), self.on_observation, graph.LOCKSTEP)
-        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
+        # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
+        self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED)
         self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self.publish_diagnostics)

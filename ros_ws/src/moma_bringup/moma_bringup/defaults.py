@@ -3,5 +3,6 @@
 SIM = {"task": "HalfCheetah-2x3", "seed": 0, "mode": "lockstep", "action_timeout": 0.5, "episodes": 0,
        "realtime_factor": 1.0, "max_episode_steps": 1000}
 NAMESPACE = "/moma"
-DOMAIN_ID = 42
-DISCOVERY_RANGE = "LOCALHOST"  # only processes on this host see the graph unless opened explicitly
+# No ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE here on purpose: the stack runs where ROS puts it (the
+# environment, else ROS's defaults: domain 0, discovery SUBNET), so any shell, any moma tool and any
+# standard ROS tool with the same environment reaches it (moma_common.graph.ros_environment says which).

@@ -40,8 +40,11 @@ def main(argv=None) -> int:
             node.destroy_node()
             rclpy.try_shutdown()
         return 0
-    count, acked = graph.publish_latched(Float32MultiArray, graph.preference_topic(args.namespace), msg,
-                                         args.expect, args.wait)
+    topic = graph.preference_topic(args.namespace)
+    count, acked = graph.publish_latched(Float32MultiArray, topic, msg, args.expect, args.wait)
+    if count < args.expect:
+        print(graph.no_subscriber_message("moma-pref", topic, args.expect, count, args.wait), file=sys.stderr)
+        return 1
     print(f"preference {w.tolist()} -> {count} subscriber(s){'' if acked else ' (not all acknowledged)'}")
     return 0 if acked else 1
 

@@ -16,6 +16,7 @@ import time
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
 from moma_bringup import defaults
+from moma_common import graph
 
 
 def ros_args(params: dict, node_name: str | None = None) -> list[str]:
@@ -34,6 +35,8 @@ def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
     sim = {"task": args.task, "seed": args.seed, "mode": args.mode, "action_timeout": args.action_timeout,
            "episodes": args.episodes, "realtime_factor": args.realtime_factor,
            "max_episode_steps": args.max_episode_steps, "namespace": args.namespace}
+    if args.preference:  # the sim owns omega; the agents start with it too, so their first answers carry it
+        sim["preference"] = args.preference
     cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim)])]
     for i in range(n_agents):
         params = {"bundle": os.path.abspath(args.bundle), "agent": i, "namespace": args.namespace, "task": args.task}
@@ -53,12 +56,9 @@ def up(args) -> int:
     manifest = bundles.read_manifest(args.bundle)
     if manifest["task_id"] != args.task:
         raise MomaError(f"bundle {args.bundle!r} was trained for {manifest['task_id']!r}, not {args.task!r}")
-    env = dict(os.environ)
-    env.setdefault("ROS_DOMAIN_ID", str(defaults.DOMAIN_ID))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", defaults.DISCOVERY_RANGE)
-    env["PYTHONUNBUFFERED"] = "1"
-    print(f"[stack] ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE="
-          f"{env['ROS_AUTOMATIC_DISCOVERY_RANGE']} namespace={args.namespace}", flush=True)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the ROS environment as the user has it (defaults.py says why)
+    print(f"[stack] {graph.ros_environment(env)} namespace={args.namespace}; any shell with the same environment "
+          f"reaches it (moma-pref, moma-announce, ros2 topic pub)", flush=True)
     # SIGTERM (kill, systemd, a container stop) and SIGHUP stop the nodes like Ctrl-C: without this the
     # interpreter dies at once and the nodes, in their own sessions, keep running
     for sig in STOP_SIGNALS:

@@ -11,6 +11,10 @@ LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Rel
 # preference / policy_bundle: the last value is kept for late-joining nodes
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# the owner's (sim's) subscription to `preference`: volatile, so that every publisher matches (`ros2 topic
+# pub`, rqt and Foxglove publish volatile by default; moma-pref latched)
+PREFERENCE_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 # episode summaries: reliable like LOCKSTEP, and the last 100 kept for monitors that join late (a volatile
 # subscriber still matches; it just gets no history)
 EPISODES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -34,6 +38,11 @@ def preference_topic(namespace: str) -> str:
     return topic(namespace, "preference")
 
 
+def active_preference_topic(namespace: str) -> str:
+    """The owner's validated omega, latched: what the agents act with."""
+    return topic(namespace, "active_preference")
+
+
 def bundle_topic(namespace: str) -> str:
     return topic(namespace, "policy_bundle")
 
@@ -44,6 +53,24 @@ def stamp_to_ns(stamp) -> int:
 
 def ns_to_stamp(ns: int, stamp) -> None:
     stamp.sec, stamp.nanosec = divmod(int(ns), 1_000_000_000)
+
+
+def ros_environment(env=None) -> str:
+    """Where a process's DDS participant lives: the domain and discovery settings it will use (from the
+    environment, else ROS 2 Jazzy's defaults), as one line for messages."""
+    import os
+
+    env = os.environ if env is None else env
+    domain = env.get("ROS_DOMAIN_ID") or "0"
+    rng = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "SUBNET"
+    peers = env.get("ROS_STATIC_PEERS")
+    return f"ROS_DOMAIN_ID={domain} ROS_AUTOMATIC_DISCOVERY_RANGE={rng}" + (f" ROS_STATIC_PEERS={peers}" if peers else "")
+
+
+def no_subscriber_message(prog: str, topic_name: str, expect: int, count: int, wait: float) -> str:
+    return (f"{prog}: error: {count} subscriber(s) on {topic_name} after {wait:g} s, expected {expect}; looked on "
+            f"{ros_environment()}. Is the stack running with another ROS_DOMAIN_ID / discovery range, or another "
+            f"--namespace?")
 
 
 def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float = 5.0) -> tuple[int, bool]:

@@ -5,6 +5,12 @@ id, so that agents tell a restarted sim's stamps from a dead one's late messages
 stamp with the same preference tag, or action_timeout (then zero torque for the missing agent), step.
 realtime: a timer at the control rate steps with the latest action of each agent; an action older
 than action_timeout is replaced by zero torque.
+
+The sim owns omega: parameter `preference` (set by `ros2 param set`, i.e. the SetParameters service, or
+by any publisher on `preference`, latched or volatile: `ros2 topic pub`, rqt, Foxglove, moma-pref) is
+validated here and republished latched on `active_preference`, which is all the agents listen to; an
+agent (re)started mid-run gets the current omega. In lockstep an answer acting with another omega is asked
+again; after action_timeout that agent gets zero torque for the step, counted, and /diagnostics says ERROR.
 """
 from __future__ import annotations
 
@@ -15,9 +21,11 @@ from array import array
 from collections import deque
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -26,7 +34,9 @@ from std_srvs.srv import SetBool, Trigger
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationEncoder, parse_preference_tag, to_float64_field, validate_action
+from moma_ac.joint_state import (ObservationEncoder, parse_preference_tag, preference_tag, to_float64_field,
+                                 validate_action)
+from moma_ac.preferences import validate
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.spin import StartupError, run_node
@@ -67,7 +77,10 @@ class SimNode(Node):
         self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
         for i in range(n):
             self.create_subscription(JointState, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m), graph.LOCKSTEP)
-        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.LATCHED)
+        # omega's owner listens volatile: every publisher matches, latched (moma-pref) or volatile (ros2 topic
+        # pub's default, rqt, Foxglove); the owner itself is what keeps omega for late joiners (active_preference)
+        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN)
+        self.active_pub = self.create_publisher(Float32MultiArray, graph.active_preference_topic(ns), graph.LATCHED)
         self.reward_pub = self.create_publisher(Float32MultiArray, graph.topic(ns, "reward"), graph.LOCKSTEP)
         self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
@@ -77,10 +90,17 @@ class SimNode(Node):
         self.counters = [Counters(f"moma_sim/agent_{i}") for i in range(n)]
         self.sim_counters = Counters("moma_sim")
         self.done = Future()
-        self.paused, self.episode, self.total_steps, self.preference = False, 0, 0, None
+        self.paused, self.episode, self.total_steps = False, 0, 0
+        d = self.spec.n_objectives
+        self.declare_parameter("preference", [1.0 / d] * d, ParameterDescriptor(
+            description=f"omega: {d} values (objectives {', '.join(self.spec.objectives)}), finite, >= 0, sum > 0; "
+                        "normalised to sum 1 and sent to every agent on active_preference"))
+        self.add_on_set_parameters_callback(self.check_parameters)
+        self.add_post_set_parameters_callback(self.apply_parameters)
+        self.apply_preference(self.get_parameter("preference").value)
         self.answered_once = [False] * n
         self.last_tags = [""] * n  # header.frame_id of each agent's latest valid action
-        self.tolerated_tags = frozenset()
+        self.disagreeing_since = [None] * n  # lockstep: when agent i's answers started carrying another omega
         self.actions = np.zeros((n, self.spec.act_dim))
         self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
         self.rate_window = (time.monotonic(), 0)
@@ -180,21 +200,16 @@ class SimNode(Node):
     def try_step_lockstep(self, timed_out: bool) -> None:
         if self.paused:
             return
-        tags = frozenset(a[0] for a in self.answers if a is not None)
-        if len(tags) > 1 and not timed_out and tags != self.tolerated_tags:
-            # agents disagree on omega (a new preference reached some of them first): ask the same step
-            # again so that all of them switch on the same step. If they still disagree after
-            # action_timeout (an agent never got it), step on and stop waiting for this disagreement.
+        behind = [i for i, a in enumerate(self.answers) if a is not None and a[0] != self.preference_tag]
+        if behind and not timed_out:
+            # an agent acts with another omega (the new one has not reached it yet): ask the same step again,
+            # so that all agents switch on the same step, for up to action_timeout
             if self.disagree_since is None:
                 self.disagree_since = time.monotonic()
             if time.monotonic() - self.disagree_since < self.action_timeout:
                 self.sim_counters.count("preference_resyncs")
                 self.publish_observations(resend=True)
                 return
-            self.tolerated_tags = tags
-            self.get_logger().warn(f"agents act with different preferences: {sorted(tags)}")
-        if len(tags) > 1:
-            self.sim_counters.count("preference_disagreements")
         if not timed_out:
             self.round_trips.append(time.monotonic() - self.published_at)
         actions = np.zeros((self.spec.n_agents, self.spec.act_dim))
@@ -202,7 +217,13 @@ class SimNode(Node):
             if a is None:
                 self.counters[i].count("deadline_misses")
                 self.ep_misses[i] += 1
+            elif i in behind:  # never run the team with mixed omegas: this agent's torque is zeroed
+                self.counters[i].count("preference_disagreements")
+                self.disagreeing_since[i] = self.disagreeing_since[i] or time.monotonic()
+                self.get_logger().error(f"agent_{i} acts with {a[0]}, not {self.preference_tag}: zero torque",
+                                        throttle_duration_sec=1.0)
             else:
+                self.disagreeing_since[i] = None
                 actions[i, : len(a[1])] = a[1]
         self.step(actions)
 
@@ -228,12 +249,36 @@ class SimNode(Node):
             self.ep_misses[i] += 1
         self.step(actions)
 
+    # --- omega: one owner ---
+    def check_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "preference":
+                try:
+                    validate(prm.value, self.spec.n_objectives)
+                except (MomaError, TypeError, ValueError) as e:
+                    self.sim_counters.count("rejected_preferences")
+                    return SetParametersResult(successful=False, reason=f"preference {list(prm.value or [])}: {e}")
+        return SetParametersResult(successful=True)
+
+    def apply_parameters(self, params) -> None:
+        for prm in params:
+            if prm.name == "preference":
+                self.apply_preference(prm.value)
+
+    def apply_preference(self, values) -> None:
+        """Publish the validated omega latched for the agents; remember the tag their answers must carry."""
+        omega = validate(values, self.spec.n_objectives).astype(np.float32)
+        self.active_pub.publish(Float32MultiArray(data=omega.tolist()))
+        # the agents validate what they receive (float32) again: the tag they will write is computed the same way
+        self.preference_tag = preference_tag(validate(omega, self.spec.n_objectives).astype(np.float32))
+        self.preference = parse_preference_tag(self.preference_tag)
+        self.get_logger().info(f"preference now {self.preference}")
+
     def on_preference(self, msg: Float32MultiArray) -> None:
-        from moma_ac.preferences import validate
-        try:
-            self.preference = validate(msg.data, self.spec.n_objectives).round(6).tolist()
-        except MomaError:
-            pass  # agents reject and count it; the sim only reports the preference in force
+        values = [float(x) for x in msg.data]
+        result = self.set_parameters([Parameter("preference", Parameter.Type.DOUBLE_ARRAY, values)])[0]
+        if not result.successful:
+            self.get_logger().warn(f"{result.reason}; rejected, keeping {self.preference}")
 
     def on_reset(self, request, response):
         self.finish_episode(False, reason="reset service")
@@ -256,7 +301,12 @@ class SimNode(Node):
         if self.round_trips:
             p50, p99 = np.percentile(np.array(self.round_trips) * 1e3, [50, 99])
             extra.update(round_trip_p50_ms=round(float(p50), 3), round_trip_p99_ms=round(float(p99), 3))
+        extra["preference"] = self.preference
         statuses = [self.sim_counters.status(extra)] + [c.status() for c in self.counters]
+        for i, since in enumerate(self.disagreeing_since):
+            if since is not None:
+                statuses[1 + i].level = DiagnosticStatus.ERROR
+                statuses[1 + i].message = f"acts with another omega than {self.preference} (zero torque)"
         self.diag_pub.publish(diagnostic_array(self, statuses))
 
 

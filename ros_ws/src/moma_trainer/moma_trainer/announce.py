@@ -27,8 +27,11 @@ def main(argv=None) -> int:
         print(f"moma-announce: error: {e}", file=sys.stderr)
         return 2
     path = Path(args.bundle).resolve()
-    count, acked = graph.publish_latched(String, graph.bundle_topic(args.namespace), String(data=str(path)),
-                                         args.expect, args.wait)
+    topic = graph.bundle_topic(args.namespace)
+    count, acked = graph.publish_latched(String, topic, String(data=str(path)), args.expect, args.wait)
+    if count < args.expect:
+        print(graph.no_subscriber_message("moma-announce", topic, args.expect, count, args.wait), file=sys.stderr)
+        return 1
     print(f"announced {path} to {count} subscriber(s){'' if acked else ' (not all acknowledged)'}")
     return 0 if acked and count >= args.expect else 1
 
