@@ -261,3 +261,82 @@ def test_critic_regression_converges_in_both_precisions(precision):
     q = algo.critics(algo.critics.inputs(b["obs"], b["actions"], b["w"]))  # fp32 evaluation
     err = (q - b["reward"]).abs().mean((0, 1))
     assert err[0] < 3.0 and err[1] < 0.2, err  # 1% and 5%; an unlearnt critic is off by 300 and 4
+
+
+def constant_actor(actor, value: float) -> None:
+    """Every head outputs tanh^-1-free constant `value` on its real slots: zero weights, head bias atanh(value)."""
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+        for head in actor.heads:
+            head.bias.fill_(float(np.arctanh(value)))
+
+
+def recorded_next_actions(algo, b, monkeypatch) -> torch.Tensor:
+    """The next actions td_target feeds the target critics (VectorCritics.inputs wrapped to record them)."""
+    from moma_ac.algos import moma_td3
+    seen, original = [], moma_td3.VectorCritics.inputs
+    monkeypatch.setattr(moma_td3.VectorCritics, "inputs", staticmethod(lambda o, a, w: seen.append(a) or original(o, a, w)))
+    algo.td_target(b)
+    monkeypatch.setattr(moma_td3.VectorCritics, "inputs", staticmethod(original))
+    return seen[0]
+
+
+def test_target_policy_smoothing_uses_the_target_actor_with_clipped_masked_clamped_noise(monkeypatch):
+    spec = SimpleNamespace(obs_dim=5, act_dims=(2, 1, 2), n_objectives=2)  # agent 1 has a padded slot
+    algo = make_algo("moma-td3", spec, make_config("moma-td3", hidden=(8,), policy_noise=10.0, noise_clip=0.5),
+                     generator=torch.Generator().manual_seed(0))
+    constant_actor(algo.actor, -0.6)  # online and target actors differ: the test tells them apart
+    constant_actor(algo.actor_target, 0.8)
+    b = random_batch(3, 5, 2, 2, B=512)
+    a = recorded_next_actions(algo, b, monkeypatch)
+    real = algo.action_mask.bool().expand_as(a)
+    assert torch.all(a[~real] == 0)  # padded slots: no noise, still zero
+    v = a[real]
+    assert torch.all((v >= 0.3 - 1e-6) & (v <= 1.0))  # 0.8 + noise clipped to +-0.5, clamped to [-1, 1]
+    assert (v == 1.0).float().mean() > 0.4 and torch.isclose(v, torch.tensor(0.3)).float().mean() > 0.4  # std 10: clip
+    algo0 = make_algo("moma-td3", spec, make_config("moma-td3", hidden=(8,), policy_noise=0.0), generator=torch.Generator())
+    constant_actor(algo0.actor, -0.6)
+    constant_actor(algo0.actor_target, 0.8)
+    a0 = recorded_next_actions(algo0, b, monkeypatch)
+    torch.testing.assert_close(a0[real], torch.full_like(a0[real], 0.8))  # the target actor's action, not the online one
+
+
+def test_critic_targets_soft_update_with_tau_on_the_policy_frequency_schedule():
+    algo = small()
+    b = random_batch(3, 5, 2, 2)
+    tgt0 = copy.deepcopy(algo.critics_target.state_dict())
+    algo.update(b)  # a critic-only update: the targets do not move
+    assert all(torch.equal(tgt0[k], v) for k, v in algo.critics_target.state_dict().items())
+    algo.update(b)  # the delayed update: targets move by tau towards the critics
+    tau, now = algo.cfg.tau, algo.critics.state_dict()
+    for k, v in algo.critics_target.state_dict().items():
+        torch.testing.assert_close(v, (1 - tau) * tgt0[k] + tau * now[k])
+        assert not torch.equal(v, tgt0[k])
+
+
+def test_buffer_stores_termination_not_truncation_and_td_target_bootstraps_at_the_time_limit(tmp_path):
+    from moma_ac.training import RunConfig, Trainer
+    # HalfCheetah never terminates: 3 episodes cut by the 20-step limit store terminated = 0 everywhere
+    run = RunConfig(task="HalfCheetah-2x3", steps=60, max_episode_steps=20, out=str(tmp_path / "hc"),
+                    eval_every_episodes=10 ** 6, eval_weights=1, eval_episodes=1, utility_weights=1)
+    t = Trainer(run, make_config("moma-td3", learning_starts=10 ** 6), progress=False)
+    t.train()
+    assert t.state["episode"] == 3 and t.buffer.size == 60 and not t.buffer.terminated[:60].any()
+    # Hopper under random actions falls: exactly the last transition of each fallen episode is flagged
+    run = RunConfig(task="Hopper-3x1", steps=400, max_episode_steps=1000, out=str(tmp_path / "hop"),
+                    eval_every_episodes=10 ** 6, eval_weights=1, eval_episodes=1, utility_weights=1)
+    t = Trainer(run, make_config("moma-td3", learning_starts=10 ** 6), progress=False)
+    t.train()
+    flags = t.buffer.terminated[: t.buffer.size]
+    assert flags.sum() == t.state["episode"] - (0 if flags[-1] else 1) and flags.sum() >= 2
+    # the target of a truncated row bootstraps (gamma * Q'), a terminated row's does not
+    algo = small()
+    with torch.no_grad():
+        for layer in (*algo.critics_target.layers, algo.critics_target.out):
+            layer.weight.zero_()
+        algo.critics_target.out.bias.fill_(7.0)
+    bt = random_batch(3, 5, 2, 2, B=2)
+    bt["terminated"] = torch.tensor([0.0, 1.0])  # row 0: cut by the time limit (stored 0), row 1: fell
+    y = algo.td_target(bt)
+    torch.testing.assert_close(y, bt["reward"] + torch.tensor([[7.0 * algo.cfg.gamma] * 2, [0.0, 0.0]]))

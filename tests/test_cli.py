@@ -68,3 +68,14 @@ def test_training_card_command_reproduces_the_run_config(tmp_path):
     card = training_card(cfg, [{"step": 1000, "eum": 1.0, "hv": 2e6, "cardinality": 3, "wall_s": 9.0}],
                          {"eum": 1.0, "hv": 2e6, "cardinality": 3, "sparsity": 0.5, "step": 1234}, "bundles/x", "runs/x")
     assert cmd in card and "moma-export runs/x --out bundles/x --evaluate" in card and "| 1000 | 1.0 |" in card
+
+
+def test_train_help_lists_every_algorithm_it_accepts():
+    from moma_ac.algos import ALGOS, OUTER_LOOP
+    out = run_cli("moma-train", "--help")
+    assert out.returncode == 0
+    text = " ".join(out.stdout.split())  # argparse wraps lines
+    for name in (*ALGOS, OUTER_LOOP):
+        assert name in text, name
+    bad = run_cli("moma-train", "--algo", "nope")
+    assert all(name in bad.stderr for name in (*ALGOS, OUTER_LOOP))  # and the error names them too

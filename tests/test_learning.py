@@ -1,22 +1,69 @@
-"""Learning tests that can fail: a short MOMA-TD3 run must beat a random policy's coverage set, and
-an interrupted run resumed from its checkpoint must finish with one metrics row per evaluation."""
+"""Learning tests that can fail: a short MOMA-TD3 run must beat three negative controls on the paper's EUM
+and answer omega, and an interrupted run resumed from its checkpoint must finish with one metrics row per
+evaluation."""
 import json
+
+import numpy as np
 
 from moma_ac.algos import make_config
 from moma_ac.evaluation import evaluate, random_policy
 from moma_ac.training import RunConfig, Trainer
 
 SHORT = dict(task="HalfCheetah-2x3", eval_weights=11, eval_episodes=2, max_episode_steps=200)
+LEARN_STEPS, LEARN_STARTS = 15_000, 2_000
+EVAL = dict(n_weights=11, episodes_per_weight=2, max_episode_steps=200, n_utility_weights=11)
 
 
-def test_short_moma_td3_beats_random_policy(tmp_path):
-    # 10k steps of 200-step episodes (50 omegas), 2k random steps: ~1 min on 2 cores.
-    run = RunConfig(steps=10_000, seed=0, out=str(tmp_path / "run"), eval_every_episodes=1000, **SHORT)
-    row = Trainer(run, make_config("moma-td3", learning_starts=2000), progress=False).train()
-    rand = evaluate(random_policy(3, 2, seed=0), "HalfCheetah-2x3", 11, 2, max_episode_steps=200).metrics()
-    # Measured: trained EUM -9 / HV 1.00e6, random EUM -198 / HV 0.61e6 (seed 0).
-    assert row["eum"] > rand["eum"] + 100, (row["eum"], rand["eum"])
-    assert row["hv"] > rand["hv"] + 2e5, (row["hv"], rand["hv"])
+def zero_policy(obs, w):
+    return np.zeros((obs.shape[0], 2, 3), dtype=np.float32)
+
+
+def ignoring_omega(policy):
+    """The trained actor with omega held at (0.5, 0.5), whatever omega it is asked about."""
+    return lambda obs, w: policy(obs, np.full_like(w, 0.5))
+
+
+def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
+    """A short MOMA-TD3 run (15k steps of 200-step episodes, 2k random) and, under the same protocol (11 + 11
+    omegas x 2 episodes), the three negative controls. Returns each policy's CoverageSet."""
+    run = RunConfig(steps=LEARN_STEPS, seed=seed, out=str(tmp_path / f"run_{seed}"), eval_every_episodes=10_000,
+                    utility_weights=11, **SHORT)
+    trainer = Trainer(run, make_config("moma-td3", learning_starts=LEARN_STARTS), progress=False)
+    trainer.train()
+    trained = trainer.policy()
+    policies = {"trained": trained, "zero torque": zero_policy, "uniform random": random_policy(3, 2, seed=seed),
+                "omega ignored": ignoring_omega(trained)}
+    return {name: evaluate(p, "HalfCheetah-2x3", **EVAL) for name, p in policies.items()}
+
+
+# Margins from measured runs (session 7, seeds 0-2; see the closing note of issue 15): the trained policy's
+# paper EUM, and how much its forward return and control cost move between omega (1, 0) and (0, 1).
+EUM_MARGIN = 20.0  # over the best control, per 200-step episode
+FORWARD_MARGIN = 50.0  # forward return at (1, 0) minus at (0, 1)
+COST_MARGIN = 20.0  # control cost (negative) at (0, 1) minus at (1, 0)
+
+
+def learning_failures(cs: dict) -> list[str]:
+    """What a learner that learned nothing cannot show; [] when the trained policy shows all of it."""
+    eum = {k: v.metrics()["eum"] for k, v in cs.items()}
+    w = cs["trained"].utility_weights
+    at_speed, at_energy = cs["trained"].utility_returns[0], cs["trained"].utility_returns[-1]
+    assert tuple(w[0]) == (1.0, 0.0) and tuple(w[-1]) == (0.0, 1.0)
+    fails = [f"eum {eum['trained']:.1f} not above {name}'s {v:.1f} + {EUM_MARGIN}"
+             for name, v in eum.items() if name != "trained" and not eum["trained"] > v + EUM_MARGIN]
+    if not at_speed[0] > at_energy[0] + FORWARD_MARGIN:
+        fails.append(f"forward return at (1, 0) {at_speed[0]:.1f} not above (0, 1)'s {at_energy[0]:.1f} + {FORWARD_MARGIN}")
+    if not at_energy[1] > at_speed[1] + COST_MARGIN:
+        fails.append(f"control cost at (0, 1) {at_energy[1]:.1f} not above (1, 0)'s {at_speed[1]:.1f} + {COST_MARGIN}")
+    return fails
+
+
+def test_short_moma_td3_learns_an_omega_conditioned_policy_that_no_control_can_fake(tmp_path):
+    cs = short_run_and_controls(tmp_path, seed=0)
+    assert learning_failures(cs) == [], {k: v.metrics()["eum"] for k, v in cs.items()}
+    # the same checks fail for each negative control put in the trained policy's place: the test can fail
+    for name in ("zero torque", "uniform random", "omega ignored"):
+        assert learning_failures({**cs, "trained": cs[name], name: cs["trained"]}), name
 
 
 def test_resume_completes_run_without_duplicate_rows(tmp_path):

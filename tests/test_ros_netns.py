@@ -1,5 +1,6 @@
 """Decentralised execution across a network: the sim and the agents in separate network namespaces
 joined by a veth pair; DDS traffic has to cross it (shared-memory transport disabled)."""
+import os
 import subprocess
 import uuid
 
@@ -18,6 +19,8 @@ def two_hosts():
     sim_ns, agent_ns = f"moma_sim_{tag}", f"moma_agt_{tag}"
     probe = sh("ip", "netns", "add", sim_ns)
     if probe.returncode != 0:
+        if os.environ.get("CI") == "true":  # CI runs as root with the capability: losing it is a failure
+            pytest.fail(f"ip netns refused under CI=true: {probe.stderr.strip()}")
         pytest.skip(f"ip netns refused here: {probe.stderr.strip()}")
     try:
         steps = [("ip", "netns", "add", agent_ns),

@@ -125,3 +125,40 @@ def test_step_arrays_equals_the_wrapped_mo_gymnasium_env(task_id):
             if term or trunc:
                 assert t == 39 or term
                 break
+
+
+# The reward vectors written out from MO-Gymnasium v5's definitions (not from moma_ac's task table): per robot,
+# the objective names in order and each objective from the physics state and the action. h = healthy reward
+# (1 while the episode goes on, 0 on the step that ends it: terminate_when_unhealthy), sq = sum(a^2) over
+# every actuator, v = (x_after - x_before) / dt of the root, z = 10 * (root height - initial root height).
+EXPECTED_REWARDS = {
+    "HalfCheetah": (("forward_velocity", "control_cost"), lambda v, z, sq, h: [v, -sq]),
+    "Walker2d": (("forward_velocity", "control_cost"), lambda v, z, sq, h: [v + h, -sq + h]),
+    "Hopper": (("forward_velocity", "jump_height"), lambda v, z, sq, h: [v - 1e-3 * sq + h, z - 1e-3 * sq + h]),
+    "Hopper-3obj": (("forward_velocity", "jump_height", "control_cost"), lambda v, z, sq, h: [v + h, z + h, -sq + h]),
+}
+
+
+@pytest.mark.parametrize("task_id", sorted(testbed.TASKS))
+def test_every_objective_equals_its_definition_from_physics_and_action(task_id):
+    robot = task_id.split("-")[0] + ("-3obj" if task_id.endswith("-3obj") else "")
+    names, expected = EXPECTED_REWARDS[robot]
+    env = testbed.make(task_id)
+    assert env.spec.objectives == names and env.reward_space(env.possible_agents[0]).shape == (len(names),)
+    core = env.gym_env.unwrapped
+    data, dt = core.data, core.model.opt.timestep * core.frame_skip  # MuJoCo's own step length
+    z0 = float(core.init_qpos[1])
+    rng = np.random.default_rng(3)
+    env.reset_arrays(seed=3)
+    mask = np.zeros((env.spec.n_agents, env.spec.act_dim))
+    for i, a in enumerate(env.spec.act_dims):
+        mask[i, :a] = 1
+    for _ in range(60):
+        action = (rng.uniform(-1, 1, mask.shape) * mask).astype(np.float32)
+        x_before = float(data.qpos[0])
+        _, r, term, trunc = env.step_arrays(action)
+        v, z = (float(data.qpos[0]) - x_before) / dt, 10 * (float(data.qpos[1]) - z0)
+        want = expected(v, z, float((action.astype(np.float64) ** 2).sum()), 0.0 if term else 1.0)
+        np.testing.assert_allclose(r, want, rtol=1e-5, atol=1e-4, err_msg=f"{task_id}: {names}")
+        if term or trunc:
+            env.reset_arrays(seed=4)
