@@ -195,9 +195,19 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
         assert stack.returncode == 11, rest
         assert f"agent_1 (pid {victim}) exited with code -9" in rest
     finally:
-        if stack.poll() is None:
-            os.killpg(stack.pid, signal.SIGKILL)
-            stack.wait()
+        if stack.poll() is None:  # SIGINT first: the stack stops its nodes; then make sure, by pid
+            os.killpg(stack.pid, signal.SIGINT)
+            try:
+                stack.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(stack.pid, signal.SIGKILL)
+                stack.wait()
+        for line in lines:  # the nodes run in their own sessions: reap each one the stack started
+            if line.startswith("[stack] started "):
+                try:
+                    os.killpg(int(line.split("pid ")[1].rstrip(")\n")), signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
