@@ -10,7 +10,7 @@ from moma_ac.evaluation import evaluate, random_policy
 from moma_ac.training import RunConfig, Trainer
 
 SHORT = dict(task="HalfCheetah-2x3", eval_weights=11, eval_episodes=2, max_episode_steps=200)
-LEARN_STEPS, LEARN_STARTS = 15_000, 2_000
+LEARN_STEPS, LEARN_STARTS, LEARN_HIDDEN = 40_000, 2_000, (128, 128)
 EVAL = dict(n_weights=11, episodes_per_weight=2, max_episode_steps=200, n_utility_weights=11)
 
 
@@ -24,11 +24,11 @@ def ignoring_omega(policy):
 
 
 def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
-    """A short MOMA-TD3 run (15k steps of 200-step episodes, 2k random) and, under the same protocol (11 + 11
+    """A short MOMA-TD3 run (40k steps of 200-step episodes, 2k random, 128-128 networks) and, under the same protocol (11 + 11
     omegas x 2 episodes), the three negative controls. Returns each policy's CoverageSet."""
     run = RunConfig(steps=LEARN_STEPS, seed=seed, out=str(tmp_path / f"run_{seed}"), eval_every_episodes=10_000,
                     utility_weights=11, **SHORT)
-    trainer = Trainer(run, make_config("moma-td3", learning_starts=LEARN_STARTS), progress=False)
+    trainer = Trainer(run, make_config("moma-td3", learning_starts=LEARN_STARTS, hidden=LEARN_HIDDEN), progress=False)
     trainer.train()
     trained = trainer.policy()
     policies = {"trained": trained, "zero torque": zero_policy, "uniform random": random_policy(3, 2, seed=seed),

@@ -12,6 +12,9 @@ cd "$(dirname "$0")/../.."
 # Never SIGSTOP the Ray workers: after a pause of minutes the raylet's keepalive watchdog kills them (seen in
 # session 7: "RPC error: keepalive watchdog timeout"; the runs then resume from their last checkpoint).
 renice -n 19 $$ >/dev/null
+# with autogroup scheduling (the default here) nice only orders processes within one session: lower the
+# session's group too, so the runs yield to a test suite started from another shell
+echo 19 > /proc/self/autogroup 2>/dev/null || true
 . .venv/bin/activate
 RUNS=${RUNS:-runs/paper-study}
 KEEP=results/paper-study/runs

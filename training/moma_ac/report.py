@@ -17,8 +17,7 @@ from .io import atomic_write_text, ensure_writable_dir
 from .plotting import pyplot, save
 
 METRICS = metrics.NAMES
-HEADERS = {"eum": "EUM (paper's)", "eu_cs": "EU_cs", "consistency": "consistency", "hv": "HV",
-           "cardinality": "cardinality", "sparsity": "sparsity"}
+HEADERS = {k: k for k in METRICS} | {"eum": "eum (the paper's EUM)"}  # the names as stored in metrics.csv
 REFERENCE_ALGO = "moma-td3"
 
 
