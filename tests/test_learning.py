@@ -10,7 +10,8 @@ from moma_ac.evaluation import evaluate, random_policy
 from moma_ac.training import RunConfig, Trainer
 
 SHORT = dict(task="HalfCheetah-2x3", eval_weights=11, eval_episodes=2, max_episode_steps=200)
-LEARN_STEPS, LEARN_STARTS, LEARN_HIDDEN = 40_000, 2_000, (128, 128)
+LEARN = dict(learning_starts=5_000, hidden=(128, 128), learning_rate=1e-3)  # a small, fast learner for CI
+LEARN_STEPS = 40_000
 EVAL = dict(n_weights=11, episodes_per_weight=2, max_episode_steps=200, n_utility_weights=11)
 
 
@@ -24,11 +25,11 @@ def ignoring_omega(policy):
 
 
 def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
-    """A short MOMA-TD3 run (40k steps of 200-step episodes, 2k random, 128-128 networks) and, under the same protocol (11 + 11
+    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, lr 1e-3) and, under the same protocol (11 + 11
     omegas x 2 episodes), the three negative controls. Returns each policy's CoverageSet."""
     run = RunConfig(steps=LEARN_STEPS, seed=seed, out=str(tmp_path / f"run_{seed}"), eval_every_episodes=10_000,
-                    utility_weights=11, **SHORT)
-    trainer = Trainer(run, make_config("moma-td3", learning_starts=LEARN_STARTS, hidden=LEARN_HIDDEN), progress=False)
+                    utility_weights=11, threads=1, **SHORT)  # 1 thread: the same numbers on every run of the test
+    trainer = Trainer(run, make_config("moma-td3", **LEARN), progress=False)
     trainer.train()
     trained = trainer.policy()
     policies = {"trained": trained, "zero torque": zero_policy, "uniform random": random_policy(3, 2, seed=seed),
@@ -36,8 +37,11 @@ def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
     return {name: evaluate(p, "HalfCheetah-2x3", **EVAL) for name, p in policies.items()}
 
 
-# Margins from measured runs (session 7, seeds 0-2; see the closing note of issue 15): the trained policy's
-# paper EUM, and how much its forward return and control cost move between omega (1, 0) and (0, 1).
+# Margins from measured runs (session 7, /tmp-free: `short_run_and_controls` at seeds 0, 1, 2). Trained paper EUM
+# 137.2 / SEED1 / 166.9 against the best control (the trained actor ignoring omega) 99.3 / SEED1C / 119.7, zero
+# torque -0.15, uniform random -209; forward return at (1, 0) 474 / SEED1F / 526 against 0.2 / 0.1 at (0, 1);
+# control cost at (0, 1) -46 / -40 against -884 / -750 at (1, 0). With 15k steps and lr 3e-4 the same learner
+# failed them all (EUM -11.8, -20.3: below zero torque).
 EUM_MARGIN = 20.0  # over the best control, per 200-step episode
 FORWARD_MARGIN = 50.0  # forward return at (1, 0) minus at (0, 1)
 COST_MARGIN = 20.0  # control cost (negative) at (0, 1) minus at (1, 0)
