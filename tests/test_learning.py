@@ -25,23 +25,29 @@ def ignoring_omega(policy):
 
 
 def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
-    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, lr 1e-3) and, under the same protocol (11 + 11
-    omegas x 2 episodes), the three negative controls. Returns each policy's CoverageSet."""
+    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, lr 1e-3) and, under
+    the same protocol (11 + 11 omegas x 2 episodes), the three negative controls. Each policy's CoverageSet."""
     run = RunConfig(steps=LEARN_STEPS, seed=seed, out=str(tmp_path / f"run_{seed}"), eval_every_episodes=10_000,
                     utility_weights=11, threads=1, **SHORT)  # 1 thread: the same numbers on every run of the test
+    import torch
+    threads = torch.get_num_threads()
     trainer = Trainer(run, make_config("moma-td3", **LEARN), progress=False)
-    trainer.train()
+    try:
+        trainer.train()
+    finally:
+        torch.set_num_threads(threads)  # the Trainer set 1 thread for this process; later tests expect the default
     trained = trainer.policy()
     policies = {"trained": trained, "zero torque": zero_policy, "uniform random": random_policy(3, 2, seed=seed),
                 "omega ignored": ignoring_omega(trained)}
     return {name: evaluate(p, "HalfCheetah-2x3", **EVAL) for name, p in policies.items()}
 
 
-# Margins from measured runs (session 7, /tmp-free: `short_run_and_controls` at seeds 0, 1, 2). Trained paper EUM
-# 137.2 / SEED1 / 166.9 against the best control (the trained actor ignoring omega) 99.3 / SEED1C / 119.7, zero
-# torque -0.15, uniform random -209; forward return at (1, 0) 474 / SEED1F / 526 against 0.2 / 0.1 at (0, 1);
-# control cost at (0, 1) -46 / -40 against -884 / -750 at (1, 0). With 15k steps and lr 3e-4 the same learner
-# failed them all (EUM -11.8, -20.3: below zero torque).
+# Margins from measured runs (session 7: `short_run_and_controls` at seeds 0, 1, 2, 1 thread, ~200 s each). Trained paper EUM
+# 137.2 / 65.7 / 166.9 against the best control (the trained actor ignoring omega) 99.3 / -6.9 / 119.7 (seed 1's best: zero
+# torque, -0.15), uniform random -209; forward return at (1, 0) 474 / 283 / 526 against 0.2 / 0.1 at (0, 1);
+# control cost at (0, 1) -46 / -6 / -40 against -884 / -879 / -750 at (1, 0). With 15k steps and lr 3e-4 the same learner
+# failed them all (EUM -11.8, -20.3: below zero torque); 40k steps at lr 3e-4 passed at
+# seed 1 (EUM 90.5) and failed at seed 0 (-17.5).
 EUM_MARGIN = 20.0  # over the best control, per 200-step episode
 FORWARD_MARGIN = 50.0  # forward return at (1, 0) minus at (0, 1)
 COST_MARGIN = 20.0  # control cost (negative) at (0, 1) minus at (1, 0)
