@@ -68,7 +68,8 @@ def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
 def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundle):
     procs, lis = ros
     _, path = actor_and_bundle
-    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=3000, preference=[1.0, 0.0]))
+    # one episode that lasts until the checks are done (the reset service ends it): no race with its length
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=1_000_000, preference=[1.0, 0.0]))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
@@ -80,7 +81,11 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
         lis.publish_preference(bad)
         lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("rejected_preferences") == str(k), 10,
                      f"the owner (sim) rejected {k} preference(s), in /diagnostics")
-    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode")
+    from std_srvs.srv import Trigger
+    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
+    assert reset.wait_for_service(timeout_sec=20)
+    reset.call_async(Trigger.Request())
+    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode, ended by the reset service")
     switch = []
     for i in range(2):
         by_stamp = {}
