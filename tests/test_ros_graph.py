@@ -134,7 +134,8 @@ def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_
     hopper = testbed.task_spec("Hopper-3x1")
     wrong = bundle.export(MultiHeadActor(hopper.obs_dim, hopper.act_dims, 2, (64, 64)), hopper,
                           tmp_path / "hopper", algorithm="moma-td3", steps=0, seed=0)
-    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=800))
+    # one episode that lasts until the swaps are done (the reset service ends it): no race with its length
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=1_000_000))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
@@ -142,10 +143,16 @@ def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_
     lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_bundles") == "1"
                              for i in range(2)), 10, "the Hopper bundle refused")
     lis.publish_bundle(second_bundle)
-    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode")
-    assert lis.episodes[0]["deadline_misses"] == [0, 0] and lis.episodes[0]["steps"] == 800
     lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("bundle_swaps") == "1"
                              for i in range(2)), 10, "bundle_swaps == 1")
+    n = len(lis.actions[0])
+    lis.wait_for(lambda: len(lis.actions[0]) > n + 100, 30, "100 steps on the new weights")
+    from std_srvs.srv import Trigger
+    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
+    assert reset.wait_for_service(timeout_sec=20)
+    reset.call_async(Trigger.Request())
+    lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode, ended by the reset service")
+    assert lis.episodes[0]["deadline_misses"] == [0, 0] and lis.episodes[0]["steps"] > 200
 
 
 def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, second_bundle):
