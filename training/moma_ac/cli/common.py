@@ -43,6 +43,13 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls, skip=(), defaults_
             parser.add_argument(flag, type=kind, default=dflt, help=help_)
 
 
+def algo_overrides(args: argparse.Namespace, config_cls) -> dict:
+    """The hyperparameter flags a user gave (defaults_none flags left at None are not overrides); nargs lists
+    as the tuples the config holds."""
+    fields = {f.name for f in dataclasses.fields(config_cls)}
+    return {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items() if k in fields and v is not None}
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: finally blocks run (Ray shut down, files closed)
 

@@ -11,7 +11,7 @@ from ..metrics import summary_line
 from ..sweep import describe, jobs_for, run_sweep
 from ..testbed import check_task_id
 from ..training import RunConfig
-from .common import add_dataclass_flags, run_cli
+from .common import add_dataclass_flags, algo_overrides, run_cli
 
 
 RUN_FLAGS_SET_BY_THE_SWEEP = ("task", "algo", "seed", "out")  # one per run: from --tasks, --algos, --seeds, --out
@@ -52,9 +52,7 @@ def main(argv=None) -> int:
     run_fields = {f.name for f in dataclasses.fields(RunConfig)} - set(RUN_FLAGS_SET_BY_THE_SWEEP) - {"steps"}
     run_options = {k: getattr(a, k) for k in sorted(run_fields)}
     run_options["threads"] = run_options["threads"] or 1
-    algo_fields = {f.name for f in dataclasses.fields(ALGOS["moma-td3"][1])}
-    algo_options = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(a).items()
-                    if k in algo_fields and v is not None}
+    algo_options = algo_overrides(a, ALGOS["moma-td3"][1])
     for al in algos:  # a bad option fails here, once, not in every Ray task
         RunConfig(task=tasks[0], algo=al, steps=a.steps, **run_options)
         make_config("moma-td3" if al == OUTER_LOOP else al, **algo_options)

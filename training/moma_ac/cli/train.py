@@ -8,7 +8,7 @@ from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
 from ..outer_loop import train_outer_loop
 from ..metrics import summary_line
 from ..training import RunConfig, Trainer
-from .common import add_dataclass_flags, run_cli
+from .common import add_dataclass_flags, algo_overrides, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,9 +27,7 @@ def main(argv=None) -> int:
     run_fields = {f.name for f in dataclasses.fields(RunConfig)}
     run = RunConfig(**{k: v for k, v in vars(args).items() if k in run_fields})
     _, algo_cls = check_algo(run.algo)
-    algo_fields = {f.name for f in dataclasses.fields(algo_cls)}
-    overrides = {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items()
-                 if k in algo_fields and v is not None}
+    overrides = algo_overrides(args, algo_cls)
     config = make_config("moma-td3" if run.algo == OUTER_LOOP else run.algo, **overrides)
     if run.algo == OUTER_LOOP:
         row = train_outer_loop(run, config, args.grid_size, resume=args.resume, progress=not args.no_progress)

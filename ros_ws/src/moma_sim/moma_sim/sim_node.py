@@ -100,7 +100,7 @@ class SimNode(Node):
         self.apply_preference(self.get_parameter("preference").value)
         self.answered_once = [False] * n
         self.last_tags = [""] * n  # header.frame_id of each agent's latest valid action
-        self.disagreeing_since = [None] * n  # lockstep: when agent i's answers started carrying another omega
+        self.disagreeing = [False] * n  # lockstep: agent i's last used answer carried another omega (zeroed)
         self.actions = np.zeros((n, self.spec.act_dim))
         self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
         self.rate_window = (time.monotonic(), 0)
@@ -219,11 +219,11 @@ class SimNode(Node):
                 self.ep_misses[i] += 1
             elif i in behind:  # never run the team with mixed omegas: this agent's torque is zeroed
                 self.counters[i].count("preference_disagreements")
-                self.disagreeing_since[i] = self.disagreeing_since[i] or time.monotonic()
+                self.disagreeing[i] = True
                 self.get_logger().error(f"agent_{i} acts with {a[0]}, not {self.preference_tag}: zero torque",
                                         throttle_duration_sec=1.0)
             else:
-                self.disagreeing_since[i] = None
+                self.disagreeing[i] = False
                 actions[i, : len(a[1])] = a[1]
         self.step(actions)
 
@@ -303,8 +303,8 @@ class SimNode(Node):
             extra.update(round_trip_p50_ms=round(float(p50), 3), round_trip_p99_ms=round(float(p99), 3))
         extra["preference"] = self.preference
         statuses = [self.sim_counters.status(extra)] + [c.status() for c in self.counters]
-        for i, since in enumerate(self.disagreeing_since):
-            if since is not None:
+        for i, disagreeing in enumerate(self.disagreeing):
+            if disagreeing:
                 statuses[1 + i].level = DiagnosticStatus.ERROR
                 statuses[1 + i].message = f"acts with another omega than {self.preference} (zero torque)"
         self.diag_pub.publish(diagnostic_array(self, statuses))
