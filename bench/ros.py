@@ -63,7 +63,8 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
     executor.add_node(node)
     diag = {}
     node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: [diag.__setitem__(s.name, {k.key: k.value for k in s.values}) for s in m.status], 10)
+                             lambda m: [diag.__setitem__(s.name.removeprefix("/moma/"), {k.key: k.value for k in s.values})
+                                       for s in m.status], 10)
     try:
         first, candidate = None, None
         deadline = time.monotonic() + 60
@@ -72,9 +73,9 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
         # it, and those zero-torque steps are start-up, not misses)
         while time.monotonic() < deadline and first is None:
             executor.spin_once(timeout_sec=0.05)
-            s = int(diag.get("moma_sim", {}).get("steps", 0))
-            agents_up = all(f"moma_policy/agent_{i}" in diag for i in range(n_agents))
-            if not (s > 200 and agents_up and int(diag.get("moma_sim", {}).get("step_rate", "0").split(".")[0]) > 0):
+            s = int(diag.get("sim", {}).get("steps", 0))
+            agents_up = all(f"agent_{i}_policy" in diag for i in range(n_agents))
+            if not (s > 200 and agents_up and int(diag.get("sim", {}).get("step_rate", "0").split(".")[0]) > 0):
                 continue
             misses = {k: int(v.get("deadline_misses", 0)) for k, v in diag.items()}
             if candidate is None or misses != candidate[2]:
@@ -87,10 +88,10 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
-        sim = diag["moma_sim"]
+        sim = diag["sim"]
         steps = int(sim["steps"]) - first[1]
         cpu = cpu_per_step(cpu0, children_cpu(stack.pid), steps)
-        misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("moma_sim/"))
+        misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("sim/"))
         return {"rate": steps / (time.monotonic() - first[0]), "p50": sim.get("round_trip_p50_ms"),
                 "p99": sim.get("round_trip_p99_ms"), "steps": steps, "misses": misses, "n": n_agents,
                 "cpu": cpu}

@@ -14,6 +14,7 @@ from collections import defaultdict
 from pathlib import Path
 
 from moma_bringup.stack import ros_args  # the launcher's own argument builder
+from moma_common import graph
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -30,7 +31,7 @@ def sim_cmd(**params) -> list[str]:
 
 def policy_cmd(bundle, agent: int, **params) -> list[str]:
     return [PY, "-m", "moma_agents.policy_node",
-            *ros_args({"bundle": str(bundle), "agent": agent, **params}, f"moma_policy_{agent}")]
+            *ros_args({"bundle": str(bundle), "agent": agent, **params}, graph.policy_node_name(agent))]
 
 
 class Processes:
@@ -80,6 +81,9 @@ class Listener:
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node("moma_test_listener", context=self.ctx)
         self.episodes, self.actions, self.diag, self.levels = [], defaultdict(list), {}, {}
+        # /diagnostics is shared by every stack on the domain: keep this namespace's statuses, keyed by the
+        # name inside it ("sim", "sim/agent_0", "agent_0_policy")
+        self.prefix = graph.topic(namespace, "")
         self.cond = threading.Condition()
         self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.EPISODES)
         for i in range(n_agents):
@@ -119,8 +123,11 @@ class Listener:
     def _on_diag(self, m):
         def store():
             for s in m.status:
-                self.diag[s.name] = {k.key: k.value for k in s.values}
-                self.levels[s.name] = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
+                if not s.name.startswith(self.prefix):
+                    continue
+                name = s.name[len(self.prefix):]
+                self.diag[name] = {k.key: k.value for k in s.values}
+                self.levels[name] = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
         self._notify(store)
 
     def wait_for(self, predicate, timeout: float, what: str):

@@ -33,13 +33,13 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
     # the listener): a 40-step episode takes well under a second, shorter than a new writer's discovery of
     # the recorder, so stepping as soon as the agents answer could outrun the recording of their first actions
     from std_srvs.srv import SetBool
-    pause = lis.node.create_client(SetBool, "/moma_sim/pause")
+    pause = lis.node.create_client(SetBool, "/moma/sim/pause")
     assert pause.wait_for_service(timeout_sec=20)
     answer = pause.call_async(SetBool.Request(data=True))
     lis.wait_for(lambda: answer.done(), 20, "the pause service")
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[0.6, 0.4]))
-    lis.wait_for(lambda: all(f"moma_policy/agent_{i}" in lis.diag for i in range(2)), 60, "both agents' diagnostics")
+    lis.wait_for(lambda: all(f"agent_{i}_policy" in lis.diag for i in range(2)), 60, "both agents' diagnostics")
     answer = pause.call_async(SetBool.Request(data=False))
     lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
     assert sim.wait(timeout=20) == 0  # the sim has published everything; the recorder drains what is in flight

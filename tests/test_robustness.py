@@ -46,7 +46,7 @@ def start_agent_0_with_observation_sender(procs, lis, path):
     from moma_ac.joint_state import observation_fields
     procs.start("agent_0", policy_cmd(path, 0))
     pub = lis.node.create_publisher(JointState, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
-    lis.wait_for(lambda: "moma_policy/agent_0" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
+    lis.wait_for(lambda: "agent_0_policy" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
     spec = testbed.task_spec("HalfCheetah-2x3").agents[0]
     names, pos, vel = observation_fields(spec, {j: 0.1 for j in spec.observed_joints},
                                          {j: 0.2 for j in spec.observed_joints})
@@ -79,7 +79,7 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     assert stamp == 20 * 10 ** 9 and all(abs(e) <= 1 for e in effort)
     # bad preferences and bundles: rejected, the previous ones stay in force
     def counted(key, k):  # latched topics keep depth 1: each message is delivered before the next
-        lis.wait_for(lambda: diag_of(lis, "moma_policy/agent_0").get(key) == str(k), 15, f"{key} == {k}")
+        lis.wait_for(lambda: diag_of(lis, "agent_0_policy").get(key) == str(k), 15, f"{key} == {k}")
 
     for k, bad in enumerate(([], [1.0], [float("nan"), 1.0]), start=1):  # agents check their owner's omega too
         lis.publish_active_preference(bad)
@@ -91,7 +91,7 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     for k, b in enumerate(("", "/nonexistent", truncated), start=1):
         lis.publish_bundle(b)
         counted("rejected_bundles", k)
-    d = diag_of(lis, "moma_policy/agent_0")
+    d = diag_of(lis, "agent_0_policy")
     assert d["rejected_observations"] == "4" and d["rejected_stale_observations"] == "1", d
     assert d["omega"] == "[0.5, 0.5]" and d["bundle"] == str(path)
     for k in range(10_000):  # a burst of 10k observations
@@ -120,7 +120,7 @@ def test_a_dead_sims_late_observation_does_not_block_a_restarted_sim(ros, actor_
     send(2, run="sim_run=new")
     answered(6)
     send(1, run="sim_run=new")
-    lis.wait_for(lambda: diag_of(lis, "moma_policy/agent_0").get("rejected_stale_observations") == "1", 15,
+    lis.wait_for(lambda: diag_of(lis, "agent_0_policy").get("rejected_stale_observations") == "1", 15,
                  "the out-of-order observation counted")
     assert len(lis.actions[0]) == 6
 
@@ -148,11 +148,11 @@ def test_sim_rejects_bad_actions_and_survives_a_flood(ros):
         act(effort, names)
     act([1e9, -1e9, 0.0], stamp=0)          # huge: accepted, clipped to [-1, 1] (validate_action)
     act([0.0, 0.0, 0.0], stamp=123456789)    # a stamp the sim is not waiting for: stale
-    lis.wait_for(lambda: diag_of(lis, "moma_sim/agent_0").get("rejected_actions") == "5"
-                 and diag_of(lis, "moma_sim/agent_0").get("stale_actions") == "1", 30, "counted rejections")
+    lis.wait_for(lambda: diag_of(lis, "sim/agent_0").get("rejected_actions") == "5"
+                 and diag_of(lis, "sim/agent_0").get("stale_actions") == "1", 30, "counted rejections")
     for _ in range(10_000):  # a burst of 10k stale actions
         act([0.0, 0.0, 0.0], stamp=1)
-    lis.wait_for(lambda: int(diag_of(lis, "moma_sim/agent_0").get("stale_actions", 0)) > 10, 30, "the flood counted")
+    lis.wait_for(lambda: int(diag_of(lis, "sim/agent_0").get("stale_actions", 0)) > 10, 30, "the flood counted")
     assert procs.procs["sim"].poll() is None
 
 

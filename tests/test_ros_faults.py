@@ -32,7 +32,7 @@ def test_realtime_mode_runs_at_control_rate_with_held_actions(ros3, hopper_bundl
                  "a realtime episode with every agent answering")
     good = next(e for e in lis.episodes if e["deadline_misses"] == [0, 0, 0])
     assert good["mode"] == "realtime" and (good["steps"] == 125 or good["terminated"])
-    lis.wait_for(lambda: "step_rate" in lis.diag.get("moma_sim", {}), 10, "sim diagnostics")
+    lis.wait_for(lambda: "step_rate" in lis.diag.get("sim", {}), 10, "sim diagnostics")
 
 def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hopper_bundle):
     procs, lis = ros3
@@ -45,9 +45,9 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
                  "agent 1 on the new omega")
     os.kill(procs.procs["agent_1"].pid, signal.SIGKILL)
     procs.procs["agent_1"].wait(timeout=5)
-    lis.wait_for(lambda: int(lis.diag.get("moma_sim/agent_1", {}).get("deadline_misses", 0)) >= 3, 20,
+    lis.wait_for(lambda: int(lis.diag.get("sim/agent_1", {}).get("deadline_misses", 0)) >= 3, 20,
                  "the sim stepping on with zero torque for agent 1 (deadline misses)")
-    steps_then = int(lis.diag["moma_sim"]["steps"])
+    steps_then = int(lis.diag["sim"]["steps"])
     n_before = len(lis.actions[1])
     t0 = time.monotonic()
     procs.start("agent_1_restarted", policy_cmd(hopper_bundle, 1, initial_preference=[1.0, 0.0]))
@@ -58,6 +58,6 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
     # delivery; the sim re-asks such steps until the agent acts with the owner's omega)
     lis.wait_for(lambda: lis.actions[1][-1][1] == "omega=0.300000012,0.699999988", 10,
                  "the restarted agent on the latched omega")
-    assert int(lis.diag["moma_sim"]["steps"]) >= steps_then
+    assert int(lis.diag["sim"]["steps"]) >= steps_then
     print(f"restarted agent answered {rejoin_s:.2f}s after its process started")
     assert procs.procs["sim"].poll() is None and procs.procs["agent_0"].poll() is None

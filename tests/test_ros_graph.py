@@ -74,15 +74,15 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
     lis.publish_preference([0.0, 2.0])  # normalised to (0, 1)
-    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("omega") == "[0.0, 1.0]"
+    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("omega") == "[0.0, 1.0]"
                              for i in range(2)), 10, "omega (0, 1) in force on both agents")
     bads = ([1.0, 2.0, 3.0], [float("nan"), 1.0], [float("inf"), 1.0], [-1.0, 2.0], [0.0, 0.0])
     for k, bad in enumerate(bads, start=1):  # one at a time: the latched topic keeps depth 1
         lis.publish_preference(bad)
-        lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("rejected_preferences") == str(k), 10,
+        lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_preferences") == str(k), 10,
                      f"the owner (sim) rejected {k} preference(s), in /diagnostics")
     from std_srvs.srv import Trigger
-    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
+    reset = lis.node.create_client(Trigger, "/moma/sim/reset")
     assert reset.wait_for_service(timeout_sec=20)
     reset.call_async(Trigger.Request())
     lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode, ended by the reset service")
@@ -115,10 +115,10 @@ def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
     for i in range(2):
         # node names travel on their own discovery topic and can lag the data path: wait (bounded) for them
         deadline = time.monotonic() + 20
-        while (f"moma_policy_{i}", "/") not in node.get_node_names_and_namespaces() and time.monotonic() < deadline:
+        while (f"agent_{i}_policy", "/moma") not in node.get_node_names_and_namespaces() and time.monotonic() < deadline:
             time.sleep(0.05)
-        subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(f"moma_policy_{i}", "/")}
-        pubs = {t for t, _ in node.get_publisher_names_and_types_by_node(f"moma_policy_{i}", "/")}
+        subs = {t for t, _ in node.get_subscriber_names_and_types_by_node(f"agent_{i}_policy", "/moma")}
+        pubs = {t for t, _ in node.get_publisher_names_and_types_by_node(f"agent_{i}_policy", "/moma")}
         assert f"/moma/agent_{i}/observation" in subs
         assert not any("observation" in t and f"agent_{i}/" not in t for t in subs), subs
         assert subs <= {f"/moma/agent_{i}/observation", "/moma/active_preference", "/moma/policy_bundle",
@@ -140,15 +140,15 @@ def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
     lis.publish_bundle(wrong)  # refused: other task; the old weights keep running
-    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("rejected_bundles") == "1"
+    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("rejected_bundles") == "1"
                              for i in range(2)), 10, "the Hopper bundle refused")
     lis.publish_bundle(second_bundle)
-    lis.wait_for(lambda: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("bundle_swaps") == "1"
+    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("bundle_swaps") == "1"
                              for i in range(2)), 10, "bundle_swaps == 1")
     n = len(lis.actions[0])
     lis.wait_for(lambda: len(lis.actions[0]) > n + 100, 30, "100 steps on the new weights")
     from std_srvs.srv import Trigger
-    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
+    reset = lis.node.create_client(Trigger, "/moma/sim/reset")
     assert reset.wait_for_service(timeout_sec=20)
     reset.call_async(Trigger.Request())
     lis.wait_for(lambda: len(lis.episodes) == 1, 90, "the episode, ended by the reset service")
@@ -166,11 +166,11 @@ def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, sec
     out = subprocess.run([str(bin_ / "moma-pref"), "0.2", "0.8", "--wait", "20"], env=env, capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("omega") == "[0.2, 0.8]", 10, "omega set")
+    lis.wait_for(lambda: lis.diag.get("agent_0_policy", {}).get("omega") == "[0.2, 0.8]", 10, "omega set")
     out = subprocess.run([str(bin_ / "moma-announce"), str(second_bundle), "--wait", "20"], env=env,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
-    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("bundle") == str(second_bundle.resolve()),
+    lis.wait_for(lambda: lis.diag.get("agent_0_policy", {}).get("bundle") == str(second_bundle.resolve()),
                  10, "bundle swapped")
     bad = subprocess.run([str(bin_ / "moma-pref"), "-1", "2"], env=env, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "must be finite" in bad.stderr
@@ -184,8 +184,8 @@ def test_reset_and_pause_services(ros, actor_and_bundle):
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: len(lis.actions[0]) > 20, 60, "stepping")
-    reset = lis.node.create_client(Trigger, "/moma_sim/reset")
-    pause = lis.node.create_client(SetBool, "/moma_sim/pause")
+    reset = lis.node.create_client(Trigger, "/moma/sim/reset")
+    pause = lis.node.create_client(SetBool, "/moma/sim/pause")
     assert reset.wait_for_service(timeout_sec=20) and pause.wait_for_service(timeout_sec=20)
 
     def call(client, req):
@@ -196,12 +196,12 @@ def test_reset_and_pause_services(ros, actor_and_bundle):
     assert call(reset, Trigger.Request()).success
     lis.wait_for(lambda: any(e.get("reason") == "reset service" for e in lis.episodes), 20, "the reset episode summary")
     assert call(pause, SetBool.Request(data=True)).message == "paused"
-    lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
-    steps, n = lis.diag["moma_sim"]["steps"], len(lis.actions[0])
+    lis.wait_for(lambda: lis.diag.get("sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
+    steps, n = lis.diag["sim"]["steps"], len(lis.actions[0])
     seen = len(lis.episodes)
-    lis.diag.pop("moma_sim")  # wait for a fresh diagnostics message taken while paused
-    lis.wait_for(lambda: "moma_sim" in lis.diag, 10, "diagnostics while paused")
-    assert lis.diag["moma_sim"]["steps"] == steps and len(lis.actions[0]) == n and len(lis.episodes) == seen
+    lis.diag.pop("sim")  # wait for a fresh diagnostics message taken while paused
+    lis.wait_for(lambda: "sim" in lis.diag, 10, "diagnostics while paused")
+    assert lis.diag["sim"]["steps"] == steps and len(lis.actions[0]) == n and len(lis.episodes) == seen
     assert call(pause, SetBool.Request(data=False)).message == "running"
     lis.wait_for(lambda: len(lis.actions[0]) > n + 20, 20, "stepping again after resume")
 
@@ -210,7 +210,7 @@ def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_pat
     procs, lis = ros
     _, path = actor_and_bundle
     procs.start("agent_0", policy_cmd(path, 0))
-    lis.wait_for(lambda: "moma_policy/agent_0" in lis.diag, 30, "agent up")
+    lis.wait_for(lambda: "agent_0_policy" in lis.diag, 30, "agent up")
     out = tmp_path / "trainer_run"
     trainer = procs.start("trainer", [PY, "-m", "moma_trainer.trainer_node", "--ros-args", "-p", "task:=HalfCheetah-2x3",
                                       "-p", "steps:=200", "-p", f"out:={out}", "-p", "eval_every_episodes:=2",
@@ -219,7 +219,7 @@ def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_pat
     assert trainer.wait(timeout=180) == 0, procs.log("trainer")
     bundles = sorted((out / "bundles").iterdir())
     assert [b.name for b in bundles] == ["step_00000100", "step_00000200"]
-    lis.wait_for(lambda: lis.diag.get("moma_policy/agent_0", {}).get("bundle") == str(bundles[-1]), 20,
+    lis.wait_for(lambda: lis.diag.get("agent_0_policy", {}).get("bundle") == str(bundles[-1]), 20,
                  "agent 0 switched to the trainer's last bundle")
 
 
@@ -241,7 +241,7 @@ def test_launch_file_uses_the_launcher_defaults():
 
 def test_volatile_publishers_and_param_set_change_omega_and_the_owner_validates(ros, actor_and_bundle):
     """`ros2 topic pub` (volatile by default in Jazzy), rqt and Foxglove publish volatile: the owner (the sim)
-    matches them. `ros2 param set /moma_sim preference ...` is the SetParameters service: a bad value is
+    matches them. `ros2 param set /moma/sim preference ...` is the SetParameters service: a bad value is
     refused with a reason and changes nothing."""
     from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
@@ -251,11 +251,11 @@ def test_volatile_publishers_and_param_set_change_omega_and_the_owner_validates(
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 20, 120, "stepping")
-    on_both = lambda omega: all(lis.diag.get(f"moma_policy/agent_{i}", {}).get("omega") == omega for i in range(2))
+    on_both = lambda omega: all(lis.diag.get(f"agent_{i}_policy", {}).get("omega") == omega for i in range(2))
     lis.wait_for(lambda: lis.node.count_subscribers("/moma/preference") >= 1, 20, "the owner's subscription")
     lis.publish_volatile_preference([0.8, 0.2])
     lis.wait_for(lambda: on_both("[0.8, 0.2]"), 15, "omega (0.8, 0.2) from a volatile publisher on both agents")
-    client = lis.node.create_client(SetParameters, "/moma_sim/set_parameters")
+    client = lis.node.create_client(SetParameters, "/moma/sim/set_parameters")
     assert client.wait_for_service(timeout_sec=20)
 
     def param_set(values):
@@ -269,8 +269,8 @@ def test_volatile_publishers_and_param_set_change_omega_and_the_owner_validates(
     good = param_set([1.0, 3.0])
     assert good.successful, good.reason
     lis.wait_for(lambda: on_both("[0.25, 0.75]"), 15, "omega (0.25, 0.75) from ros2 param set on both agents")
-    lis.wait_for(lambda: lis.diag.get("moma_sim", {}).get("preference") == "[0.25, 0.75]", 10, "the owner's omega")
-    assert lis.diag["moma_sim"]["rejected_preferences"] == "1"
+    lis.wait_for(lambda: lis.diag.get("sim", {}).get("preference") == "[0.25, 0.75]", 10, "the owner's omega")
+    assert lis.diag["sim"]["rejected_preferences"] == "1"
 
 
 def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ros, actor_and_bundle):
@@ -282,7 +282,7 @@ def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ro
     procs.start("agent_0", policy_cmd(path, 0))
     deaf = policy_cmd(path, 1, initial_preference=[1.0, 0.0]) + ["-r", "/moma/active_preference:=/elsewhere"]
     procs.start("agent_1", deaf)
-    lis.wait_for(lambda: int(lis.diag.get("moma_sim/agent_1", {}).get("preference_disagreements", 0)) >= 5, 60,
+    lis.wait_for(lambda: int(lis.diag.get("sim/agent_1", {}).get("preference_disagreements", 0)) >= 5, 60,
                  "the sim zeroing agent 1's torque")
-    lis.wait_for(lambda: lis.levels.get("moma_sim/agent_1") == 2, 10, "ERROR for agent 1 in /diagnostics")
-    assert lis.levels.get("moma_sim/agent_0") == 0 and "preference_disagreements" not in lis.diag["moma_sim/agent_0"]
+    lis.wait_for(lambda: lis.levels.get("sim/agent_1") == 2, 10, "ERROR for agent 1 in /diagnostics")
+    assert lis.levels.get("sim/agent_0") == 0 and "preference_disagreements" not in lis.diag["sim/agent_0"]

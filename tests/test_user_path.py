@@ -46,7 +46,7 @@ def test_omega_from_a_second_shell_reaches_every_agent_with_the_stacks_defaults(
                               capture_output=True, text=True, timeout=90)  # shell 2
         assert pref.returncode == 0, pref.stdout + pref.stderr
         assert "-> 1 subscriber(s)" in pref.stdout  # omega's owner, the sim, which hands it to every agent
-        switched = [f"[moma_policy_{i}]: preference now [0.8, 0.2]" for i in range(2)]  # each agent's own log line
+        switched = [f"[moma.agent_{i}_policy]: preference now [0.8, 0.2]" for i in range(2)]  # each agent's own log line
         wait_for_text(log, switched, 30)
         # a tool on another domain reaches nobody: it fails and names where it looked
         other = {**env, "ROS_DOMAIN_ID": "117"}

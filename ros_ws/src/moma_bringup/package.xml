@@ -11,6 +11,8 @@
   <exec_depend>moma_sim</exec_depend>
   <exec_depend>moma_agents</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

@@ -6,9 +6,12 @@ header.frame_id carries the omega it acted with (moma_ac.joint_state.preference_
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
@@ -19,6 +22,7 @@ from moma_ac.joint_state import ObservationDecoder, preference_tag, to_float64_f
 from moma_ac.preferences import validate
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
 
@@ -35,13 +39,15 @@ def compatible(new: bundles.AgentPolicy, old: bundles.AgentPolicy) -> str:
 
 class PolicyNode(Node):
     def __init__(self):
-        super().__init__("moma_policy")
-        p = self.declare_parameter
-        path = p("bundle", "").value
-        self.index = p("agent", -1).value
-        initial = list(p("initial_preference", [0.0]).value)
-        ns = p("namespace", graph.DEFAULT_NAMESPACE).value
-        task = p("task", "").value  # optional: refuse a bundle trained for another task
+        # /moma/agent_<i>_policy when started by moma-stack (-r __node:=agent_<i>_policy); -r __ns:= moves it
+        super().__init__("policy", namespace=graph.DEFAULT_NAMESPACE)
+        p = functools.partial(declare, self)
+        path = p("bundle", "", "path of the policy bundle loaded at start-up (hot swaps: the policy_bundle topic)")
+        self.index = p("agent", -1, "this node's agent index in the bundle", low=-1)
+        initial = list(p("initial_preference", [0.0], "omega until the first active_preference arrives "
+                         "([0.0] = uniform)"))
+        task = p("task", "", "optional: refuse a bundle trained for another task")
+        ns = graph.RELATIVE
         if not path:
             raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
         if self.index < 0:
@@ -55,7 +61,7 @@ class PolicyNode(Node):
             raise StartupError(f"agent {self.index}: {e}") from None
         self.bundle_path = path
         self._set_policy(self.policy)
-        self.counters = Counters(f"moma_policy/agent_{self.index}")
+        self.counters = Counters(graph.status_name(self))
         self.last_stamp = -1
         self.sim_run = ""  # header.frame_id (the sim process's run id) of the latest observation
         self.pub = self.create_publisher(JointState, graph.action_topic(ns, self.index), graph.LOCKSTEP)
@@ -64,7 +70,7 @@ class PolicyNode(Node):
         self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED)
         self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from {path}, "
                                f"omega {self.omega.round(4).tolist()}")
 

@@ -1,27 +1,40 @@
-"""ros2 launch moma_bringup stack.launch.py bundle:=/path/to/bundle [task:=...] [mode:=...] [n_agents:=2]
+"""ros2 launch moma_bringup stack.launch.py bundle:=/path/to/bundle [task:=...] [mode:=...] [preference:='[0.8, 0.2]']
+[namespace:=/moma]
 
-For a full ROS 2 Jazzy install; same defaults as `moma-stack up` (moma_bringup.defaults)."""
+For a full ROS 2 Jazzy install; same defaults and node names as `moma-stack up` (moma_bringup.defaults,
+moma_common.graph). The whole graph shuts down when the sim exits (its episodes done, or a crash)."""
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from moma_ac import bundle as bundles
 from moma_bringup import defaults
+from moma_common import graph
 
 
 def _nodes(context):
-    cfg = {k: LaunchConfiguration(k).perform(context) for k in (*defaults.SIM, "bundle", "namespace")}
+    cfg = {k: LaunchConfiguration(k).perform(context) for k in (*defaults.SIM, "bundle", "namespace", "preference")}
     n_agents = len(bundles.read_manifest(cfg["bundle"])["agents"])
-    sim = Node(package="moma_sim", executable="sim_node", name="moma_sim", output="screen",
-               parameters=[{k: type(v)(cfg[k]) for k, v in defaults.SIM.items()} | {"namespace": cfg["namespace"]}])
-    agents = [Node(package="moma_agents", executable="policy_node", name=f"moma_policy_{i}", output="screen",
-                   parameters=[{"bundle": cfg["bundle"], "agent": i, "namespace": cfg["namespace"]}])
+    sim_params = {k: type(v)(cfg[k]) for k, v in defaults.SIM.items()}
+    agent_params = {"bundle": cfg["bundle"], "task": cfg["task"]}
+    if cfg["preference"]:
+        omega = [float(x) for x in cfg["preference"].strip("[] ").replace(",", " ").split()]
+        sim_params["preference"] = agent_params["initial_preference"] = omega
+    sim = Node(package="moma_sim", executable="sim_node", name=graph.SIM_NODE, namespace=cfg["namespace"],
+               output="screen", parameters=[sim_params])
+    agents = [Node(package="moma_agents", executable="policy_node", name=graph.policy_node_name(i),
+                   namespace=cfg["namespace"], output="screen", parameters=[agent_params | {"agent": i}])
               for i in range(n_agents)]
-    return [sim, *agents]
+    stop_with_sim = RegisterEventHandler(OnProcessExit(target_action=sim, on_exit=[EmitEvent(event=Shutdown(
+        reason="the sim exited"))]))
+    return [sim, *agents, stop_with_sim]
 
 
 def generate_launch_description():
     args = [DeclareLaunchArgument(k, default_value=str(v)) for k, v in defaults.SIM.items()]
-    args += [DeclareLaunchArgument("bundle"), DeclareLaunchArgument("namespace", default_value=defaults.NAMESPACE)]
+    args += [DeclareLaunchArgument("bundle"), DeclareLaunchArgument("namespace", default_value=defaults.NAMESPACE),
+             DeclareLaunchArgument("preference", default_value="", description="initial omega, e.g. '[0.8, 0.2]'")]
     return LaunchDescription([*args, OpaqueFunction(function=_nodes)])

@@ -77,7 +77,7 @@ def message_definition(type_name: str) -> str:
 def _qos_for(topic: str, namespace: str) -> QoSProfile:
     """The publisher's reliability and durability (so latched values published before we joined arrive),
     with a deep queue: a recorder that falls behind for a moment must not drop the oldest messages."""
-    if topic in (graph.preference_topic(namespace), graph.bundle_topic(namespace)):
+    if topic in (graph.preference_topic(namespace), graph.active_preference_topic(namespace), graph.bundle_topic(namespace)):
         base = graph.LATCHED
     elif topic == graph.topic(namespace, "episode"):
         base = graph.EPISODES

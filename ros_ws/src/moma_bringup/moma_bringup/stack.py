@@ -19,10 +19,13 @@ from moma_bringup import defaults
 from moma_common import graph
 
 
-def ros_args(params: dict, node_name: str | None = None) -> list[str]:
+def ros_args(params: dict, node_name: str | None = None, namespace: str | None = None) -> list[str]:
+    """The `--ros-args` of one node: its name and namespace as remaps (the ROS 2 convention), then -p params."""
     out = ["--ros-args"]
     if node_name:
         out += ["-r", f"__node:={node_name}"]
+    if namespace:
+        out += ["-r", f"__ns:={namespace}"]
     for k, v in params.items():
         if isinstance(v, (list, tuple)):
             v = "[" + ",".join(str(float(x)) for x in v) + "]"
@@ -34,15 +37,16 @@ def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
     py = sys.executable
     sim = {"task": args.task, "seed": args.seed, "mode": args.mode, "action_timeout": args.action_timeout,
            "episodes": args.episodes, "realtime_factor": args.realtime_factor,
-           "max_episode_steps": args.max_episode_steps, "namespace": args.namespace}
+           "max_episode_steps": args.max_episode_steps}
     if args.preference:  # the sim owns omega; the agents start with it too, so their first answers carry it
         sim["preference"] = args.preference
-    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim)])]
+    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace)])]
     for i in range(n_agents):
-        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "namespace": args.namespace, "task": args.task}
+        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": args.task}
         if args.preference:
             params["initial_preference"] = args.preference
-        cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node", *ros_args(params, f"moma_policy_{i}")]))
+        cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node",
+                                    *ros_args(params, graph.policy_node_name(i), args.namespace)]))
     return cmds
 
 

@@ -1,14 +1,16 @@
 """Counters published on /diagnostics: every rejected message is counted under a reason."""
 from __future__ import annotations
 
+import socket
 from collections import Counter
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 
 class Counters:
-    def __init__(self, name: str, hardware_id: str = "moma"):
-        self.name, self.hardware_id, self.counts = name, hardware_id, Counter()
+    def __init__(self, name: str, hardware_id: str | None = None):
+        # hardware_id: the host, so that a distributed stack's statuses say which machine they come from
+        self.name, self.hardware_id, self.counts = name, hardware_id or socket.gethostname(), Counter()
 
     def count(self, key: str, n: int = 1) -> None:
         self.counts[key] += n

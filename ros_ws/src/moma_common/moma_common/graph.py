@@ -4,6 +4,20 @@ from __future__ import annotations
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 DEFAULT_NAMESPACE = "/moma"
+RELATIVE = ""  # namespace argument of the name helpers below: a relative name (see `topic`)
+# node names inside the namespace: /moma/sim, /moma/agent_<i>_policy. The agents stay in the stack's
+# namespace (not /moma/agent_<i>/policy) so that their relative names reach the shared topics
+# (active_preference, policy_bundle) without remaps.
+SIM_NODE = "sim"
+
+
+def policy_node_name(agent: int) -> str:
+    return f"agent_{agent}_policy"
+
+
+def status_name(node, part: str = "") -> str:
+    """/diagnostics status name: the node's fully qualified name (+ /part), unique across stacks on one domain."""
+    return node.get_fully_qualified_name() + (f"/{part}" if part else "")
 
 # observation / action / reward / episode: reliable, volatile; depth absorbs bursts without blocking
 LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -22,6 +36,11 @@ EPISODES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=Re
 
 
 def topic(namespace: str, name: str) -> str:
+    """`name` under `namespace` (absolute, for tools outside the graph), or relative when `namespace` is
+    RELATIVE: the nodes use relative names, resolved in their own ROS namespace (`-r __ns:=/robot2`, launch's
+    `namespace=`), so that one remap moves a whole stack."""
+    if namespace == RELATIVE:
+        return name
     ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     return f"{ns}/{name}"
 

@@ -14,6 +14,7 @@ again; after action_timeout that agent gets zero torque for the step, counted, a
 """
 from __future__ import annotations
 
+import functools
 import json
 import time
 import uuid
@@ -22,12 +23,13 @@ from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
-from rosgraph_msgs.msg import Clock
+from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
 from std_srvs.srv import SetBool, Trigger
@@ -39,6 +41,7 @@ from moma_ac.joint_state import (ObservationEncoder, parse_preference_tag, prefe
 from moma_ac.preferences import validate
 from moma_common import graph
 from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
 RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at this period
@@ -46,16 +49,20 @@ RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at 
 
 class SimNode(Node):
     def __init__(self):
-        super().__init__("moma_sim")
-        p = self.declare_parameter
-        self.task = p("task", "HalfCheetah-2x3").value
-        self.seed = p("seed", 0).value
-        self.mode = p("mode", "lockstep").value
-        self.action_timeout = p("action_timeout", 0.5).value
-        self.episodes = p("episodes", 0).value
-        self.realtime_factor = p("realtime_factor", 1.0).value
-        self.namespace = p("namespace", graph.DEFAULT_NAMESPACE).value
-        max_steps = p("max_episode_steps", 1000).value
+        super().__init__(graph.SIM_NODE, namespace=graph.DEFAULT_NAMESPACE)  # -r __ns:=/robot2 moves it all
+        if self.get_parameter("use_sim_time").value:
+            raise StartupError("use_sim_time is not allowed on the sim: it is the source of /clock (consumers may "
+                               "set use_sim_time; the sim's own watchdogs run on a steady clock)")
+        p = functools.partial(declare, self)
+        self.task = p("task", "HalfCheetah-2x3", f"task id ({', '.join(testbed.TASKS)})")
+        self.seed = p("seed", 0, "episode k is reset with seed + k", low=0)
+        self.mode = p("mode", "lockstep", "lockstep (wait for every agent's answer) or realtime (step at the "
+                      "control rate with the latest answers)")
+        self.action_timeout = p("action_timeout", 0.5, "seconds: lockstep waits this long for an answer (then "
+                                "zero torque); realtime zeroes an answer older than this", low=1e-3, high=3600.0)
+        self.episodes = p("episodes", 0, "episodes to run, then exit 0 (0 = forever)", low=0)
+        self.realtime_factor = p("realtime_factor", 1.0, "realtime mode: control rate x this", low=1e-3, high=1e3)
+        max_steps = p("max_episode_steps", 1000, "episode length (truncation)", low=1)
         if self.mode not in ("lockstep", "realtime"):
             raise StartupError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         if not self.action_timeout > 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
@@ -72,8 +79,8 @@ class SimNode(Node):
         run_id = f"sim_run={uuid.uuid4().hex[:12]}"
         for msg in self.obs_msgs:
             msg.header.frame_id = run_id
-        self.clock_msg, self.reward_msg = Clock(), Float32MultiArray()
-        n, ns = self.spec.n_agents, self.namespace
+        self.clock_msg, self.reward_msg = ClockMsg(), Float32MultiArray()
+        n, ns = self.spec.n_agents, graph.RELATIVE
         self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
         for i in range(n):
             self.create_subscription(JointState, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m), graph.LOCKSTEP)
@@ -83,18 +90,18 @@ class SimNode(Node):
         self.active_pub = self.create_publisher(Float32MultiArray, graph.active_preference_topic(ns), graph.LATCHED)
         self.reward_pub = self.create_publisher(Float32MultiArray, graph.topic(ns, "reward"), graph.LOCKSTEP)
         self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
-        self.counters = [Counters(f"moma_sim/agent_{i}") for i in range(n)]
-        self.sim_counters = Counters("moma_sim")
+        self.counters = [Counters(graph.status_name(self, f"agent_{i}")) for i in range(n)]
+        self.sim_counters = Counters(graph.status_name(self))
         self.done = Future()
         self.paused, self.episode, self.total_steps = False, 0, 0
         d = self.spec.n_objectives
-        self.declare_parameter("preference", [1.0 / d] * d, ParameterDescriptor(
-            description=f"omega: {d} values (objectives {', '.join(self.spec.objectives)}), finite, >= 0, sum > 0; "
-                        "normalised to sum 1 and sent to every agent on active_preference"))
+        declare(self, "preference", [1.0 / d] * d, f"omega: {d} values (objectives {', '.join(self.spec.objectives)}),"
+                " finite, >= 0, sum > 0; normalised to sum 1 and sent to every agent on active_preference",
+                read_only=False)
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.apply_preference(self.get_parameter("preference").value)
@@ -107,12 +114,15 @@ class SimNode(Node):
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
         self.start_episode()
+        # watchdogs, re-sends and the realtime rate run on a steady clock: the ROS clock is what this node publishes
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
         if self.mode == "lockstep":
-            self.create_timer(min(0.01, self.action_timeout / 4), self.lockstep_tick)
+            self.create_timer(min(0.01, self.action_timeout / 4), self.lockstep_tick, clock=steady)
         else:
-            self.create_timer(self.spec.control_dt / self.realtime_factor, self.realtime_tick)
-        self.create_timer(1.0, self.publish_diagnostics)
-        self.get_logger().info(f"{self.task}: {n} agents, mode {self.mode}, namespace {ns}, seed {self.seed}")
+            self.create_timer(self.spec.control_dt / self.realtime_factor, self.realtime_tick, clock=steady)
+        self.create_timer(1.0, self.publish_diagnostics, clock=steady)
+        self.get_logger().info(f"{self.task}: {n} agents, mode {self.mode}, node {self.get_fully_qualified_name()}, "
+                               f"seed {self.seed}")
 
     # --- episode bookkeeping ---
     def start_episode(self) -> None:
@@ -252,6 +262,8 @@ class SimNode(Node):
     # --- omega: one owner ---
     def check_parameters(self, params) -> SetParametersResult:
         for prm in params:
+            if prm.name == "use_sim_time" and prm.value:
+                return SetParametersResult(successful=False, reason="the sim is the source of /clock: no use_sim_time")
             if prm.name == "preference":
                 try:
                     validate(prm.value, self.spec.n_objectives)

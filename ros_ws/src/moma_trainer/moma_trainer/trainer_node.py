@@ -2,6 +2,7 @@
 announces it on policy_bundle so running policy nodes hot-swap to it."""
 from __future__ import annotations
 
+import functools
 import json
 import sys
 import time
@@ -19,27 +20,30 @@ from moma_ac.errors import MomaError
 from moma_ac.metrics import NAMES, summary_line
 from moma_ac.training import RunConfig, Trainer
 from moma_common import graph
+from moma_common.parameters import declare
 from moma_common.spin import StartupError, check_parameters
 
 
 class TrainerNode(Node):
     def __init__(self):
-        super().__init__("moma_trainer")
-        p = self.declare_parameter
-        run = dict(task=p("task", "HalfCheetah-2x3").value, algo=p("algo", "moma-td3").value,
-                   steps=p("steps", 500_000).value, out=p("out", "runs/trainer").value, seed=p("seed", 0).value,
-                   eval_every_episodes=p("eval_every_episodes", 100).value,
-                   eval_weights=p("eval_weights", 100).value, eval_episodes=p("eval_episodes", 5).value,
-                   max_episode_steps=p("max_episode_steps", 1000).value)
-        learning_starts = p("learning_starts", 25_000).value
-        self.export_mode = p("export", "each_eval").value
-        self.linger_s = p("announce_linger_s", 3.0).value  # keep the latched bundle up after training
-        ns = p("namespace", graph.DEFAULT_NAMESPACE).value
+        super().__init__("trainer", namespace=graph.DEFAULT_NAMESPACE)
+        p = functools.partial(declare, self)  # all read-only: the run's configuration is fixed at start-up
+        run = dict(task=p("task", "HalfCheetah-2x3", "task id"), algo=p("algo", "moma-td3", "algorithm"),
+                   steps=p("steps", 500_000, "environment steps", low=1), out=p("out", "runs/trainer", "run directory"),
+                   seed=p("seed", 0, "seed", low=0),
+                   eval_every_episodes=p("eval_every_episodes", 100, "evaluate (and export) every N episodes", low=1),
+                   eval_weights=p("eval_weights", 100, "coverage-set omegas per evaluation", low=1),
+                   eval_episodes=p("eval_episodes", 5, "episodes per omega", low=1),
+                   max_episode_steps=p("max_episode_steps", 1000, "episode length", low=1))
+        learning_starts = p("learning_starts", 25_000, "random-action steps before updates", low=0)
+        self.export_mode = p("export", "each_eval", "each_eval or end")
+        self.linger_s = p("announce_linger_s", 3.0, "seconds the latched bundle stays up after training", low=0.0)
+        ns = graph.RELATIVE
         if self.export_mode not in ("each_eval", "end"):
             raise StartupError(f"export must be 'each_eval' or 'end', got {self.export_mode!r}")
         try:
             self.trainer = Trainer(RunConfig(**run), make_config(run["algo"], learning_starts=learning_starts),
-                                   resume=p("resume", False).value, progress=False, on_eval=self.on_eval)
+                                   resume=p("resume", False, "resume from the run's checkpoint"), progress=False, on_eval=self.on_eval)
         except MomaError as e:
             raise StartupError(str(e)) from None
         self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
