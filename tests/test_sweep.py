@@ -100,7 +100,8 @@ def test_ray_sweep_resumes_after_kill_and_reports(tmp_path):
     assert sum(t["comparison"] == "agents" for t in tests) == 2 * 6  # 2x3 vs 6x1, per method, 6 metrics
     md = (out / "report" / "report.md").read_text()
     assert "| HalfCheetah-6x1 | ind-td3 | 2 | 300 |" in md and "| agents | HalfCheetah-2x3 vs HalfCheetah-6x1 |" in md
-    for png in ("curves_HalfCheetah-2x3.png", "fronts_HalfCheetah-6x1.png"):
+    for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-6x1_hv.png", "fronts_HalfCheetah-6x1.png",
+                "fronts_HalfCheetah-2x3_ind-td3.png"):
         data = (out / "report" / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
 

@@ -1,4 +1,5 @@
-"""moma-report SWEEP_DIR: Markdown/CSV tables (mean (std), Welch t-tests), learning curves, fronts."""
+"""moma-report SWEEP_DIR: Markdown/CSV tables (mean (std) beside the paper's rows, Welch t-tests, rliable IQM and
+probability of improvement, a verdict per paper claim), learning curves with 95% bands, fronts."""
 from __future__ import annotations
 
 import argparse
@@ -14,7 +15,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     rep = write_report(a.sweep_dir, a.out)
     print((rep["dir"] / "report.md").read_text())
-    print(f"written: {rep['dir']}/report.md, summary.csv, welch.csv and {len(rep['pngs'])} PNGs")
+    print(f"written: {rep['dir']}/report.md, summary.csv, welch.csv, claims.csv and {len(rep['pngs'])} PNGs")
     return 0
 
 

@@ -1,0 +1,91 @@
+"""moma-report on a synthetic study: the paper's rows next to ours, verdicts per claim, Welch and rliable
+statistics equal to their definitions, 95% bands, one front figure per method."""
+import csv
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from conftest import run_cli
+
+TASK = "HalfCheetah-2x3"
+# final eum / hv per seed: moma-td3 clearly above ind-td3 on eum, below it on hv; ddpg level on eum
+FINAL = {"moma-td3": {"eum": [2000.0, 2100.0, 1900.0, 2050.0, 1950.0], "hv": [2.0e6, 2.1e6, 1.9e6, 2.05e6, 1.95e6]},
+         "ind-td3": {"eum": [1100.0, 1200.0, 1000.0], "hv": [3.0e6, 3.1e6, 2.9e6]},
+         "moma-ddpg": {"eum": [1900.0, 2150.0, 1900.0], "hv": [1.0e6, 1.2e6, 1.1e6]}}
+
+
+def write_runs(root, errors_mean):
+    for algo, finals in FINAL.items():
+        for seed, (eum, hv) in enumerate(zip(finals["eum"], finals["hv"])):
+            d = root / TASK / algo / f"seed_{seed}"
+            d.mkdir(parents=True)
+            rows = [{"step": step, "episode": step // 1000, "eum": eum * step / 2000, "eu_cs": eum * 1.01,
+                     "consistency": 0.95, "hv": hv * step / 2000, "cardinality": 10 + seed, "sparsity": 1e4,
+                     "wall_s": 1.0, "front": [[eum + 10 * k, 100.0 - 10 * k + seed] for k in range(4)]}
+                    for step in (1000, 2000)]
+            (d / "metrics.json").write_text(json.dumps(rows))
+            (d / "done.json").write_text("{}")
+            if algo in errors_mean:
+                e = np.random.default_rng(seed).normal(errors_mean[algo], 5.0, 100)
+                (d / "overestimation.json").write_text(json.dumps({"errors": e.tolist()}))
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    write_runs(root, {"moma-td3": -3.0, "moma-ddpg": -1.0})  # both conservative: ddpg's claim fails
+    res = run_cli("moma-report", root, "--out", root / "report")
+    assert res.returncode == 0, res.stderr
+    return root / "report"
+
+
+def claims(report):
+    with open(report / "claims.csv") as f:
+        return {r["claim"]: r for r in csv.DictReader(f)}
+
+
+def test_verdicts_follow_the_data(report):
+    c = claims(report)
+    assert c["moma-td3 > ind-td3 on eum"]["verdict"] == "holds"
+    assert c["moma-td3 > ind-td3 on hv"]["verdict"] == "does not hold"
+    assert c["moma-td3 > moma-ddpg on eum"]["verdict"] == "not significant"
+    assert c["moma-td3 > moma-ddpg on hv"]["verdict"] == "holds"
+    assert not any("outer-td3" in k for k in c)  # no runs of it: no claim tested
+    assert c["moma-td3: utility error conservative (mean error < 0)"]["verdict"] == "holds"
+    assert c["moma-ddpg: utility error optimistic (mean error > 0)"]["verdict"] == "does not hold"
+
+
+def test_statistics_equal_their_definitions(report):
+    c = claims(report)["moma-td3 > ind-td3 on eum"]
+    a, b = FINAL["moma-td3"]["eum"], FINAL["ind-td3"]["eum"]
+    assert float(c["welch_p"]) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    pooled = np.sqrt((4 * np.var(a, ddof=1) + 2 * np.var(b, ddof=1)) / 6)
+    assert float(c["hedges_g"]) == pytest.approx((np.mean(a) - np.mean(b)) / pooled * (1 - 3 / (4 * 8 - 9)))
+    assert float(c["iqm_a"]) == pytest.approx(stats.trim_mean(a, 0.25))  # 5 seeds: one trimmed each side
+    assert float(c["iqm_b"]) == pytest.approx(np.mean(b))  # 3 seeds: nothing trimmed
+    assert float(c["iqm_a_low"]) <= float(c["iqm_a"]) <= float(c["iqm_a_high"])
+    assert float(c["p_improve"]) == 1.0  # every td3 seed above every ind seed
+    d = claims(report)["moma-td3 > moma-ddpg on eum"]
+    wins = np.mean([(x > y) + 0.5 * (x == y) for x in FINAL["moma-td3"]["eum"] for y in FINAL["moma-ddpg"]["eum"]])
+    assert float(d["p_improve"]) == pytest.approx(wins)
+    assert float(d["p_improve_low"]) < wins < float(d["p_improve_high"])
+
+
+def test_markdown_has_the_papers_rows_and_figures_exist(report):
+    md = (report / "report.md").read_text()
+    assert "| *paper: MOMA-TD3* | 10 | 500000 | 1966.52 (260.62) | — | — | 3.45e+06 (2.12e+05) | 20.50 (6.43) |" in md
+    assert "*paper: IND MO-TD3*" in md and "*paper: MOMA-DDPG*" in md and "**holds**" in md
+    for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-2x3_hv.png", "fronts_HalfCheetah-2x3.png",
+                *(f"fronts_HalfCheetah-2x3_{a}.png" for a in FINAL)):
+        assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+
+
+def test_band_is_the_t_interval_of_the_mean():
+    from moma_ac.statistics import mean_band
+    vals = np.array([[1.0, 2.0], [3.0, 2.0], [2.0, 5.0]])
+    m, half = mean_band(vals)
+    assert m == pytest.approx([2.0, 3.0])
+    assert half == pytest.approx(stats.t.ppf(0.975, 2) * vals.std(0, ddof=1) / np.sqrt(3))
+    assert mean_band(vals[:1])[1] == pytest.approx([0.0, 0.0])

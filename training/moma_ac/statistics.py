@@ -1,0 +1,80 @@
+"""Statistics over seeds: the paper's two-sided Welch t-test, an effect size, t confidence bands for
+learning curves, and rliable's IQM (stratified bootstrap) and probability of improvement, the field's
+current practice for few seeds (Agarwal et al., 2021)."""
+from __future__ import annotations
+
+import contextlib
+import warnings
+
+import numpy as np
+
+# rliable's default is 50k; with 3-5 seeds there are few distinct resamples, and 2k, 5k and 50k reps gave the
+# same 95% intervals to every digit (measured, 5 and 3 seeds), at a tenth of the time
+BOOTSTRAP_REPS = 5_000
+
+
+def welch(a, b) -> dict[str, float]:
+    """Two-sided Welch t-test (unequal variances): t, p and the Welch-Satterthwaite degrees of freedom."""
+    from scipy import stats
+
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    with warnings.catch_warnings():  # identical samples (e.g. cardinality 1 everywhere): p is nan, say so in the table
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = stats.ttest_ind(a, b, equal_var=False)
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1)) if va + vb > 0 else float("nan")
+    return {"t": float(res.statistic), "p": float(res.pvalue), "df": float(df)}
+
+
+def hedges_g(a, b) -> float:
+    """Standardised mean difference (a - b) / pooled std, with Hedges' small-sample correction."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    na, nb = len(a), len(b)
+    pooled = np.sqrt(((na - 1) * a.var(ddof=1) + (nb - 1) * b.var(ddof=1)) / (na + nb - 2))
+    if not pooled > 0:
+        return float("nan")
+    return float((a.mean() - b.mean()) / pooled * (1 - 3 / (4 * (na + nb) - 9)))
+
+
+def mean_band(values: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """Mean over seeds (axis 0) and the half-width of its t confidence interval (0 for one seed)."""
+    from scipy import stats
+
+    values = np.asarray(values, dtype=np.float64)
+    n = values.shape[0]
+    m = values.mean(0)
+    if n < 2:
+        return m, np.zeros_like(m)
+    return m, stats.t.ppf(0.5 + level / 2, n - 1) * values.std(0, ddof=1) / np.sqrt(n)
+
+
+@contextlib.contextmanager
+def _quiet():
+    """rliable hands arch a RandomState, which arch deprecates with a FutureWarning on every call."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        yield
+
+
+def iqm(scores_by_method: dict[str, np.ndarray], reps: int = BOOTSTRAP_REPS, seed: int = 0) -> dict[str, dict]:
+    """Interquartile mean over seeds of each method's scores, with a 95% stratified-bootstrap interval
+    (rliable). With fewer than 4 seeds nothing is trimmed: the IQM is the mean."""
+    from rliable import library as rly, metrics as rmetrics
+
+    scores = {k: np.asarray(v, dtype=np.float64).reshape(-1, 1) for k, v in scores_by_method.items()}
+    with _quiet():
+        est, ci = rly.get_interval_estimates(scores, lambda x: np.array([rmetrics.aggregate_iqm(x)]), reps=reps,
+                                             random_state=np.random.RandomState(seed))
+    return {k: {"iqm": float(est[k][0]), "low": float(ci[k][0, 0]), "high": float(ci[k][1, 0])} for k in scores}
+
+
+def probability_of_improvement(a, b, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> dict[str, float]:
+    """P(a run of `a` scores above a run of `b`) (ties count half), with its 95% stratified-bootstrap interval."""
+    from rliable import library as rly, metrics as rmetrics
+
+    pair = (np.asarray(a, dtype=np.float64).reshape(-1, 1), np.asarray(b, dtype=np.float64).reshape(-1, 1))
+    with _quiet():
+        est, ci = rly.get_interval_estimates({"a,b": pair}, rmetrics.probability_of_improvement, reps=reps,
+                                             random_state=np.random.RandomState(seed))
+    low, high = np.ravel(ci["a,b"])
+    return {"p_improve": float(est["a,b"]), "low": float(low), "high": float(high)}
