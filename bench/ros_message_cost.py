@@ -7,7 +7,7 @@ CPU time (from /proc) over N round trips gives its cost per message:
     python bench/ros_message_cost.py [--messages 5000]
 prints one line per agent variant: `agent_cpu_ms_per_message=... round_trips_per_s=... (variant)`.
 Variants: the reference echo's loop (rclpy.spin, default executor, Float32MultiArray), the same with
-rclpy's EventsExecutor, an EventsExecutor echo of JointState messages shaped like ours, and our
+rclpy's EventsExecutor, an EventsExecutor echo of the stack's own messages (moma_interfaces AgentObservation -> AgentAction), and our
 policy_node (bundle HalfCheetah-2x3, agent 0).
 """
 from __future__ import annotations
@@ -32,25 +32,24 @@ def echo_agent(executor: str, joint_state: bool) -> None:
     from moma_common import graph
     rclpy.init()
     node = Node("echo_agent")
-    if joint_state:
+    if joint_state:  # the stack's own messages (moma_interfaces), as our policy node sends them
         from array import array
-        from sensor_msgs.msg import JointState as Msg
-        out = Msg(name=["bthigh", "bshin", "bfoot"])
-        out.header.frame_id = "omega=0.5,0.5"
+        from moma_interfaces.msg import AgentAction as Out, AgentObservation as In
+        out = Out(name=["bthigh", "bshin", "bfoot"], preference=array("f", [0.5, 0.5]))
 
         def answer(m):
-            out.header.stamp = m.header.stamp
-            out.effort = array("d", [0.1, 0.2, 0.3])
+            out.header.stamp, out.sim_run = m.header.stamp, m.sim_run
+            out.control = array("d", [0.1, 0.2, 0.3])
             pub.publish(out)
     else:
-        from std_msgs.msg import Float32MultiArray as Msg
-        out = Msg()
+        from std_msgs.msg import Float32MultiArray as In, Float32MultiArray as Out
+        out = Out()
 
         def answer(m):
             out.data = list(m.data[:3])  # what the reference echo does
             pub.publish(out)
-    pub = node.create_publisher(Msg, graph.action_topic(graph.DEFAULT_NAMESPACE, 0), graph.LOCKSTEP)
-    node.create_subscription(Msg, graph.observation_topic(graph.DEFAULT_NAMESPACE, 0), answer, graph.LOCKSTEP)
+    pub = node.create_publisher(Out, graph.action_topic(graph.DEFAULT_NAMESPACE, 0), graph.LOCKSTEP)
+    node.create_subscription(In, graph.observation_topic(graph.DEFAULT_NAMESPACE, 0), answer, graph.LOCKSTEP)
     try:
         if executor == "default":
             rclpy.spin(node)
@@ -70,19 +69,19 @@ def drive(agent_pid: int, domain_id: int, joint_state: bool, messages: int) -> t
     from rclpy.experimental import EventsExecutor
     from moma_common import graph
     if joint_state:
-        from sensor_msgs.msg import JointState as Msg
-        msg = Msg(name=NAMES)
+        from moma_interfaces.msg import AgentAction as Out, AgentObservation as Msg
+        msg = Msg(name=NAMES, sim_run="bench")
         msg.position, msg.velocity = [0.1] * len(NAMES), [0.1] * len(NAMES)
         msg.position[NAMES.index("rootx")] = msg.velocity[NAMES.index("fthigh")] = float("nan")  # not observed
     else:
-        from std_msgs.msg import Float32MultiArray as Msg
+        from std_msgs.msg import Float32MultiArray as Msg, Float32MultiArray as Out
         msg = Msg(data=[0.0] * 12)
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     node = rclpy.create_node("driver", context=ctx)
     pub = node.create_publisher(Msg, graph.observation_topic(graph.DEFAULT_NAMESPACE, 0), graph.LOCKSTEP)
     got = [0]
-    node.create_subscription(Msg, graph.action_topic(graph.DEFAULT_NAMESPACE, 0),
+    node.create_subscription(Out, graph.action_topic(graph.DEFAULT_NAMESPACE, 0),
                              lambda _m: got.__setitem__(0, got[0] + 1), graph.LOCKSTEP)
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
@@ -130,7 +129,7 @@ def main() -> None:
         ("reference echo loop: rclpy.spin, default executor, Float32MultiArray", False,
          [sys.executable, __file__, "--role", "default:float32"]),
         ("EventsExecutor spin_once, Float32MultiArray", False, [sys.executable, __file__, "--role", "events:float32"]),
-        ("EventsExecutor spin_once, JointState like ours", True, [sys.executable, __file__, "--role", "events:joint_state"]),
+        ("EventsExecutor spin_once, AgentObservation -> AgentAction (ours)", True, [sys.executable, __file__, "--role", "events:joint_state"]),
         ("our policy_node (HalfCheetah-2x3 bundle, agent 0)", True,
          [sys.executable, "-m", "moma_agents.policy_node", "--ros-args", "-p", f"bundle:={bundle}", "-p", "agent:=0"]),
     ]

@@ -24,7 +24,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 # ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
 site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
-ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' > "$site/moma_ros.pth"
+ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' | grep -v moma_interfaces > "$site/moma_ros.pth"
 for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-record moma_bringup.record" "moma-announce moma_trainer.announce" \
             "moma-trainer-node moma_trainer.trainer_node"; do
   set -- $tool
@@ -33,7 +33,17 @@ for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-
 done
 if [ -d ros_ws/src ] && ls ros_ws/src/*/package.xml >/dev/null 2>&1; then
   echo "[setup] colcon build of ros_ws"
-  (cd ros_ws && colcon --log-base log build --symlink-install --event-handlers console_cohesion- >/tmp/moma-colcon.log 2>&1) \
+  # the venv is the ROS prefix (the PyPI wheels install their CMake configs and ament index under it)
+  (cd ros_ws && AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" \
+     CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" \
+     colcon --log-base log build --symlink-install --event-handlers console_cohesion- \
+       --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF >/tmp/moma-colcon.log 2>&1) \
     || { tail -30 /tmp/moma-colcon.log >&2; echo "[setup] error: colcon build failed" >&2; exit 1; }
+  # moma_interfaces usable from the venv without sourcing install/setup.bash: its libraries where the wheels'
+  # bootstrapper puts LD_LIBRARY_PATH (.venv/lib), its Python package on the path, its .msg files under share/
+  idl=ros_ws/install/moma_interfaces
+  ln -sf "$PWD/$idl"/lib/lib*.so .venv/lib/
+  ln -sfn "$PWD/$idl/share/moma_interfaces" .venv/share/moma_interfaces
+  ls -d "$PWD/$idl"/lib/python3*/site-packages >> "$site/moma_ros.pth"
 fi
 echo "[setup] ok"

@@ -67,13 +67,13 @@ class Processes:
 
 
 class Listener:
-    """In-test node: records episodes, actions (stamp, preference tag, effort) and diagnostics."""
+    """In-test node: records episodes, actions (stamp, omega key, control) and diagnostics."""
 
     def __init__(self, domain_id: int, n_agents: int, namespace: str = "/moma"):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import JointState
+        from moma_interfaces.msg import AgentAction
         from std_msgs.msg import Float32MultiArray, String
         from moma_common import graph
 
@@ -87,7 +87,7 @@ class Listener:
         self.cond = threading.Condition()
         self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.EPISODES)
         for i in range(n_agents):
-            self.node.create_subscription(JointState, graph.action_topic(namespace, i),
+            self.node.create_subscription(AgentAction, graph.action_topic(namespace, i),
                                           lambda m, i=i: self._on_action(i, m), graph.LOCKSTEP)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
@@ -118,7 +118,8 @@ class Listener:
 
     def _on_action(self, i, m):
         stamp = self.graph.stamp_to_ns(m.header.stamp)
-        self._notify(lambda: self.actions[i].append((stamp, m.header.frame_id, list(m.effort))))
+        # (stamp, the omega it acted with as moma_ac.joint_state.preference_key, control)
+        self._notify(lambda: self.actions[i].append((stamp, tuple(m.preference), list(m.control))))
 
     def _on_diag(self, m):
         def store():

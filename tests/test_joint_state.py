@@ -4,8 +4,8 @@ import pytest
 
 from moma_ac import testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import (ObservationDecoder, ObservationEncoder, observation_fields, parse_preference_tag,
-                                 preference_tag, validate_action)
+from moma_ac.joint_state import (ObservationDecoder, ObservationEncoder, observation_fields, preference_key,
+                                 validate_action)
 
 
 @pytest.mark.parametrize("task", ["HalfCheetah-2x3", "HalfCheetah-6x1", "Hopper-3x1", "Walker2d-2x3"])
@@ -67,11 +67,7 @@ def test_validate_action():
             validate_action(effort, names, a)
 
 
-def test_preference_tag_is_stable():
-    assert preference_tag(np.array([0.9, 0.1])) == preference_tag(np.array([0.9, 0.1], dtype=np.float32))
-    assert preference_tag([0.25, 0.75]) == "omega=0.25,0.75"
-
-
-def test_parse_preference_tag_inverts_the_tag():
-    assert parse_preference_tag(preference_tag(np.array([0.9, 0.1]))) == [0.9, 0.1]
-    assert parse_preference_tag("") is None and parse_preference_tag("omega=a,b") is None
+def test_preference_key_is_the_float32_omega():
+    assert preference_key(np.array([0.9, 0.1])) == preference_key(np.array([0.9, 0.1], dtype=np.float32))
+    assert preference_key([0.25, 0.75]) == (0.25, 0.75)
+    assert preference_key([0.3, 0.7]) == (float(np.float32(0.3)), float(np.float32(0.7)))

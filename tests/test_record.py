@@ -1,5 +1,7 @@
 """moma-record: an MCAP file of a live stack, in rosbag2's layout, decoded back by mcap-ros2-support."""
 import json
+
+import numpy as np
 import signal
 import sys
 import time
@@ -7,6 +9,7 @@ import time
 from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
+from moma_ac.joint_state import preference_key
 from ros_graph import policy_cmd, sim_cmd
 from moma_bringup.record import message_definition
 
@@ -54,16 +57,27 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
     by_topic = {}
     for m in read_ros2_messages(str(out)):
         by_topic.setdefault(m.channel.topic, []).append(m.ros_msg)
-    assert {obs0, act1, "/moma/reward", "/moma/episode", "/clock", "/diagnostics"} <= set(by_topic)
+    assert {obs0, act1, "/moma/reward", "/moma/episode", "/moma/episode_summary", "/clock", "/diagnostics"} <= set(by_topic)
     stamps = {o.header.stamp.sec * 10**9 + o.header.stamp.nanosec for o in by_topic[obs0]}
     assert len(stamps) == 40  # every step's observation (start-up re-sends share stamp 0)
     actions = by_topic[act1]
     assert len({a.header.stamp.nanosec + a.header.stamp.sec * 10**9 for a in actions}) == 40
-    assert list(actions[-1].name) == ["fthigh", "fshin", "ffoot"] and len(actions[-1].effort) == 3
-    assert all(abs(e) <= 1 for a in actions for e in a.effort)
+    assert list(actions[-1].name) == ["fthigh", "fshin", "ffoot"] and len(actions[-1].control) == 3
+    assert all(abs(c) <= 1 for a in actions for c in a.control)
+    assert {tuple(a.preference) for a in actions} == {preference_key([0.6, 0.4])}  # the omega each answer used
     episode = json.loads(by_topic["/moma/episode"][0].data)
     assert episode["steps"] == 40 and episode["return"] == lis.episodes[0]["return"]
-    assert len(by_topic["/moma/reward"]) == 40
+    # the typed summary (plottable in Foxglove / PlotJuggler) says the same as the JSON one
+    typed = by_topic["/moma/episode_summary"][0]
+    assert (typed.task, typed.episode, typed.steps, typed.seed, list(typed.objectives)) == \
+        ("HalfCheetah-2x3", 0, 40, 2, ["forward_velocity", "control_cost"])
+    np.testing.assert_allclose(typed.returns, episode["return"], rtol=0, atol=0)
+    assert list(typed.deadline_misses) == episode["deadline_misses"] == [0, 0]
+    # reward: labelled, stamped with the step it belongs to, one per step, summing to the return
+    rewards = by_topic["/moma/reward"]
+    assert len(rewards) == 40 and all(list(r.objectives) == list(typed.objectives) for r in rewards)
+    assert sorted(r.header.stamp.sec * 10**9 + r.header.stamp.nanosec for r in rewards) == sorted(stamps)
+    np.testing.assert_allclose(np.sum([list(r.values) for r in rewards], axis=0), episode["return"], rtol=1e-9)
 
 
 def test_message_definition_lists_each_dependency_once():

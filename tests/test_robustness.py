@@ -41,19 +41,19 @@ def test_policy_node_refuses_a_bundle_for_another_task(actor_and_bundle):
 # --- 1. topics ----------------------------------------------------------------------------------
 def start_agent_0_with_observation_sender(procs, lis, path):
     """Agent 0 of the bundle, and send(stamp_s, names, position, velocity, run) publishing its observations."""
-    from sensor_msgs.msg import JointState
+    from moma_interfaces.msg import AgentObservation
     from moma_ac import testbed
     from moma_ac.joint_state import observation_fields
     procs.start("agent_0", policy_cmd(path, 0))
-    pub = lis.node.create_publisher(JointState, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
+    pub = lis.node.create_publisher(AgentObservation, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
     lis.wait_for(lambda: "agent_0_policy" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
     spec = testbed.task_spec("HalfCheetah-2x3").agents[0]
     names, pos, vel = observation_fields(spec, {j: 0.1 for j in spec.observed_joints},
                                          {j: 0.2 for j in spec.observed_joints})
 
     def send(stamp, n=names, p=pos, v=vel, run=""):
-        m = JointState()
-        m.header.stamp.sec, m.header.frame_id = stamp, run
+        m = AgentObservation()
+        m.header.stamp.sec, m.sim_run = stamp, run
         m.name, m.position, m.velocity = list(n), [float(x) for x in p], [float(x) for x in v]
         pub.publish(m)
     return send, names, pos, vel
@@ -101,7 +101,7 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
 
 
 def test_a_dead_sims_late_observation_does_not_block_a_restarted_sim(ros, actor_and_bundle):
-    """Staleness is judged within one sim run (header.frame_id = the sim's run id): a late message of a killed
+    """Staleness is judged within one sim run (AgentObservation.sim_run): a late message of a killed
     sim, with a higher stamp, must not make the agent refuse the new sim's next steps."""
     procs, lis = ros
     _, path = actor_and_bundle
@@ -126,21 +126,21 @@ def test_a_dead_sims_late_observation_does_not_block_a_restarted_sim(ros, actor_
 
 
 def test_sim_rejects_bad_actions_and_survives_a_flood(ros):
-    from sensor_msgs.msg import JointState
+    from moma_interfaces.msg import AgentAction, AgentObservation
     procs, lis = ros
-    stamps = []
-    lis.node.create_subscription(JointState, "/moma/agent_0/observation",
-                                 lambda m: stamps.append(lis.graph.stamp_to_ns(m.header.stamp)), lis.graph.LOCKSTEP)
-    pub = lis.node.create_publisher(JointState, "/moma/agent_0/action", lis.graph.LOCKSTEP)
+    stamps, runs = [], []
+    lis.node.create_subscription(AgentObservation, "/moma/agent_0/observation",
+                                 lambda m: (stamps.append(lis.graph.stamp_to_ns(m.header.stamp)), runs.append(m.sim_run)),
+                                 lis.graph.LOCKSTEP)
+    pub = lis.node.create_publisher(AgentAction, "/moma/agent_0/action", lis.graph.LOCKSTEP)
     procs.start("sim", sim_cmd(episodes=0))
     lis.wait_for(lambda: bool(stamps) and pub.get_subscription_count() > 0, 30, "the sim's first observation")
     joints = ["bthigh", "bshin", "bfoot"]
 
-    def act(effort, names=joints, stamp=0):
-        m = JointState()
-        graph = lis.graph
-        graph.ns_to_stamp(stamp, m.header.stamp)
-        m.name, m.effort = list(names), [float(e) for e in effort]
+    def act(effort, names=joints, stamp=0, run=None):
+        m = AgentAction(sim_run=runs[0] if run is None else run)
+        lis.graph.ns_to_stamp(stamp, m.header.stamp)
+        m.name, m.control = list(names), [float(e) for e in effort]
         pub.publish(m)
 
     for effort, names in (([0.1, 0.2], joints), ([float("nan"), 0, 0], joints), ([float("inf"), 0, 0], joints),
@@ -148,8 +148,9 @@ def test_sim_rejects_bad_actions_and_survives_a_flood(ros):
         act(effort, names)
     act([1e9, -1e9, 0.0], stamp=0)          # huge: accepted, clipped to [-1, 1] (validate_action)
     act([0.0, 0.0, 0.0], stamp=123456789)    # a stamp the sim is not waiting for: stale
+    act([0.0, 0.0, 0.0], run="another-sim")  # an answer to another sim process: stale
     lis.wait_for(lambda: diag_of(lis, "sim/agent_0").get("rejected_actions") == "5"
-                 and diag_of(lis, "sim/agent_0").get("stale_actions") == "1", 30, "counted rejections")
+                 and diag_of(lis, "sim/agent_0").get("stale_actions") == "2", 30, "counted rejections")
     for _ in range(10_000):  # a burst of 10k stale actions
         act([0.0, 0.0, 0.0], stamp=1)
     lis.wait_for(lambda: int(diag_of(lis, "sim/agent_0").get("stale_actions", 0)) > 10, 30, "the flood counted")

@@ -5,6 +5,8 @@ import time
 
 import pytest
 
+from moma_ac.joint_state import preference_key
+
 from ros_graph import policy_cmd, sim_cmd
 
 
@@ -41,7 +43,7 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
         procs.start(f"agent_{i}", policy_cmd(hopper_bundle, i))
     lis.wait_for(lambda: len(lis.actions[1]) > 30, 60, "agent 1 answering")
     lis.publish_preference([0.3, 0.7])
-    lis.wait_for(lambda: bool(lis.actions[1]) and lis.actions[1][-1][1] == "omega=0.300000012,0.699999988", 10,
+    lis.wait_for(lambda: bool(lis.actions[1]) and lis.actions[1][-1][1] == preference_key([0.3, 0.7]), 10,
                  "agent 1 on the new omega")
     os.kill(procs.procs["agent_1"].pid, signal.SIGKILL)
     procs.procs["agent_1"].wait(timeout=5)
@@ -56,7 +58,7 @@ def test_killed_agent_gets_zero_torque_then_rejoins_with_current_omega(ros3, hop
     # the owner (the sim) republishes omega latched: the restarted process gets (0.3, 0.7), not its own
     # initial_preference (1, 0), without anyone publishing it again (its very first answers may precede that
     # delivery; the sim re-asks such steps until the agent acts with the owner's omega)
-    lis.wait_for(lambda: lis.actions[1][-1][1] == "omega=0.300000012,0.699999988", 10,
+    lis.wait_for(lambda: lis.actions[1][-1][1] == preference_key([0.3, 0.7]), 10,
                  "the restarted agent on the latched omega")
     assert int(lis.diag["sim"]["steps"]) >= steps_then
     print(f"restarted agent answered {rejoin_s:.2f}s after its process started")

@@ -92,9 +92,9 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
         for stamp, tag, _ in lis.actions[i]:
             by_stamp[stamp] = tag  # re-asked steps: the last answer is the one the sim used
         tags = [by_stamp[s] for s in sorted(by_stamp)]
-        assert tags[0] == "omega=1,0" and tags[-1] == "omega=0,1"
-        first_new = tags.index("omega=0,1")
-        assert set(tags[first_new:]) == {"omega=0,1"}  # invalid preferences never took over
+        assert tags[0] == (1.0, 0.0) and tags[-1] == (0.0, 1.0)
+        first_new = tags.index((0.0, 1.0))
+        assert set(tags[first_new:]) == {(0.0, 1.0)}  # invalid preferences never took over
         switch.append(sorted(by_stamp)[first_new])
     assert switch[0] == switch[1]  # both agents switched on the same step
     assert lis.episodes[0]["deadline_misses"] == [0, 0]
@@ -221,6 +221,9 @@ def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_pat
     assert [b.name for b in bundles] == ["step_00000100", "step_00000200"]
     lis.wait_for(lambda: lis.diag.get("agent_0_policy", {}).get("bundle") == str(bundles[-1]), 20,
                  "agent 0 switched to the trainer's last bundle")
+    # the trainer reports on /diagnostics too, under its node name
+    lis.wait_for(lambda: lis.diag.get("trainer", {}).get("step") == "200", 20, "the trainer's final status")
+    assert lis.diag["trainer"]["steps_total"] == "200" and "eum" in lis.diag["trainer"]
 
 
 def test_launch_file_uses_the_launcher_defaults():

@@ -2,6 +2,7 @@
 domain, parameters with descriptors that refuse changes they cannot apply, and watchdogs on a steady clock
 (the ROS clock is what the sim publishes)."""
 import subprocess
+import time
 
 import pytest
 
@@ -37,9 +38,11 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
             li.wait_for(lambda li=li: {"sim", "sim/agent_0", "agent_0_policy", "agent_1_policy"} <= set(li.diag), 20,
                         f"{ns} diagnostics")
         node = lis["/robot1"].node
-        names = set(node.get_node_names_and_namespaces())
-        for ns in ("/robot1", "/robot2"):
-            assert {("sim", ns), ("agent_0_policy", ns), ("agent_1_policy", ns)} <= names, names
+        want = {(n, ns) for ns in ("/robot1", "/robot2") for n in ("sim", "agent_0_policy", "agent_1_policy")}
+        deadline = time.monotonic() + 20  # node names travel on their own discovery topic and can lag the data
+        while not want <= set(node.get_node_names_and_namespaces()) and time.monotonic() < deadline:
+            time.sleep(0.05)  # polling a graph query (no event to wait on)
+        assert want <= set(node.get_node_names_and_namespaces()), node.get_node_names_and_namespaces()
         services = {s for s, _ in node.get_service_names_and_types()}
         assert {"/robot1/sim/reset", "/robot2/sim/reset", "/robot2/sim/set_parameters"} <= services
         pref = subprocess.run([str(BIN / "moma-pref"), "0", "1", "--namespace", "/robot2", "--wait", "20"],
@@ -52,7 +55,8 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
         r1.wait_for(lambda: len(r1.actions[0]) > n1 + 50, 30, "/robot1 still stepping")
         assert {tag for _, tag, _ in r1.actions[0][n1:]} == {r1.actions[0][0][1]}  # /robot1 kept its omega
         assert all(r1.diag[f"agent_{i}_policy"]["omega"] == "[0.5, 0.5]" for i in range(2))
-        assert r1.diag["sim"]["preference"] == "[0.5, 0.5]" and r2.diag["sim"]["preference"] == "[0.0, 1.0]"
+        r2.wait_for(lambda: r2.diag["sim"]["preference"] == "[0.0, 1.0]", 10, "/robot2's owner on (0, 1)")
+        assert r1.diag["sim"]["preference"] == "[0.5, 0.5]"
     finally:
         for li in lis.values():
             li.close()

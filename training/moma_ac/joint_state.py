@@ -1,6 +1,6 @@
-"""Pure conversions between MOMA arrays and the fields of sensor_msgs/JointState (no ROS import).
+"""Pure conversions between MOMA arrays and the joint fields of the stack's messages (no ROS import).
 
-Observation message of agent i: `name` = the joints it observes (own, neighbours, root, first-appearance
+Observation message of agent i (moma_interfaces/AgentObservation, JointState's field names): `name` = the joints it observes (own, neighbours, root, first-appearance
 order), `position`/`velocity` = their qpos/qvel, NaN where MaMuJoCo does not observe that field.
 The policy side rebuilds the actor input from the names by the bundle's observation spec, so the
 message order is free and a message for another agent (other joints) is refused.
@@ -107,17 +107,7 @@ def validate_action(effort, names, spec: AgentSpec) -> np.ndarray:
     return np.minimum(np.maximum(e, -1.0), 1.0)
 
 
-def preference_tag(omega: np.ndarray) -> str:
-    """The text an agent writes into its action's header.frame_id: the normalised omega it acted with.
-    Every agent formats the same validated omega identically, so the sim can check they agree."""
-    return "omega=" + ",".join(f"{float(x):.9g}" for x in np.asarray(omega, dtype=np.float32))
-
-
-def parse_preference_tag(tag: str) -> list[float] | None:
-    """Inverse of preference_tag (rounded to 6 digits for reports); None for anything else."""
-    if not tag.startswith("omega="):
-        return None
-    try:
-        return [round(float(x), 6) for x in tag[len("omega="):].split(",")]
-    except ValueError:
-        return None
+def preference_key(omega) -> tuple[float, ...]:
+    """The omega an answer carries (AgentAction.preference, float32) as a hashable key: every agent converts the
+    same validated omega to float32 identically, so the sim checks agreement by equality."""
+    return tuple(np.asarray(omega, dtype=np.float32).tolist())

@@ -7,6 +7,7 @@
   <maintainer email="dev@moma.local">MOMA developers</maintainer>
   <license>Apache-2.0</license>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>moma_interfaces</exec_depend>
   <exec_depend>moma_common</exec_depend>
   <exec_depend>moma_sim</exec_depend>
   <exec_depend>moma_agents</exec_depend>

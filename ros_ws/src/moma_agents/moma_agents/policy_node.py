@@ -1,27 +1,30 @@
 """policy_node: one agent's decentralised actor head, conditioned on the preference omega.
 
 Sees only its own observation topic, the active preference (from its owner, the sim) and its own bundle file (manifest.json +
-agent_<i>.safetensors). Answers each observation with torques stamped with the observation's stamp;
-header.frame_id carries the omega it acted with (moma_ac.joint_state.preference_tag).
+agent_<i>.safetensors). Answers each observation (moma_interfaces/AgentObservation) with an AgentAction: the
+observation's stamp and sim_run, the omega it acted with (`preference`) and the normalised control.
 """
 from __future__ import annotations
 
 import functools
+import time
+from array import array
 
 import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
+
+from moma_interfaces.msg import AgentAction, AgentObservation
 
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationDecoder, preference_tag, to_float64_field
+from moma_ac.joint_state import ObservationDecoder, to_float64_field
 from moma_ac.preferences import validate
 from moma_common import graph
-from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.diagnostics import STALE, Counters, diagnostic_array
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
@@ -47,6 +50,8 @@ class PolicyNode(Node):
         initial = list(p("initial_preference", [0.0], "omega until the first active_preference arrives "
                          "([0.0] = uniform)"))
         task = p("task", "", "optional: refuse a bundle trained for another task")
+        stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
+                          "observation", low=1)
         ns = graph.RELATIVE
         if not path:
             raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
@@ -60,12 +65,15 @@ class PolicyNode(Node):
         except MomaError as e:
             raise StartupError(f"agent {self.index}: {e}") from None
         self.bundle_path = path
+        self.stale_after_s = stale_periods * float(self.policy.manifest["control_dt"])
+        self.last_observation = None  # steady time of the latest observation
         self._set_policy(self.policy)
         self.counters = Counters(graph.status_name(self))
         self.last_stamp = -1
-        self.sim_run = ""  # header.frame_id (the sim process's run id) of the latest observation
-        self.pub = self.create_publisher(JointState, graph.action_topic(ns, self.index), graph.LOCKSTEP)
-        self.create_subscription(JointState, graph.observation_topic(ns, self.index), self.on_observation, graph.LOCKSTEP)
+        self.sim_run = ""  # the sim process's run id of the latest observation
+        self.pub = self.create_publisher(AgentAction, graph.action_topic(ns, self.index), graph.LOCKSTEP)
+        self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
+                                 graph.LOCKSTEP)
         # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
         self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED)
         self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
@@ -77,14 +85,15 @@ class PolicyNode(Node):
     def _set_policy(self, policy: bundles.AgentPolicy) -> None:
         # one assignment swaps everything the observation callback uses: atomic between two steps. The
         # answer message is built once and refilled (publish serialises synchronously), names set once
-        answer = JointState(name=list(policy.spec.actuated_joints))
+        answer = AgentAction(name=list(policy.spec.actuated_joints))
         self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), answer)
         self.policy = policy
 
-    def on_observation(self, msg: JointState) -> None:
+    def on_observation(self, msg: AgentObservation) -> None:
+        self.last_observation = time.monotonic()
         stamp = graph.stamp_to_ns(msg.header.stamp)
-        if msg.header.frame_id != self.sim_run:  # another sim process (restarted): its stamps start again; a
-            self.sim_run, self.last_stamp = msg.header.frame_id, -1  # dead one's late message then cannot block it
+        if msg.sim_run != self.sim_run:  # another sim process (restarted): its stamps start again; a
+            self.sim_run, self.last_stamp = msg.sim_run, -1  # dead one's late message then cannot block it
         # older than the last answered step: out of order, unless it is stamp 0, the first step of a
         # (re)started sim, which the sim re-sends until answered
         if stamp < self.last_stamp and stamp != 0:
@@ -99,8 +108,9 @@ class PolicyNode(Node):
             return
         self.last_stamp = stamp
         out.header.stamp = msg.header.stamp
-        out.header.frame_id = self.tag
-        out.effort = to_float64_field(policy.step(obs, self.omega_f32))
+        out.sim_run = msg.sim_run
+        out.preference = self.omega_field
+        out.control = to_float64_field(policy.step(obs, self.omega_f32))
         self.pub.publish(out)
 
     @property
@@ -111,7 +121,7 @@ class PolicyNode(Node):
     def omega(self, value: np.ndarray) -> None:
         self._omega = value
         self.omega_f32 = value.astype(np.float32)
-        self.tag = preference_tag(self.omega_f32)
+        self.omega_field = array("f", self.omega_f32.tobytes())  # what AgentAction.preference stores without a check per element
 
     def on_preference(self, msg: Float32MultiArray) -> None:
         try:
@@ -138,8 +148,16 @@ class PolicyNode(Node):
         self.get_logger().info(f"switched to bundle {msg.data!r}")
 
     def publish_diagnostics(self) -> None:
+        """STALE while no observation arrived for stale_periods control periods (sim paused, gone, or not
+        reaching this host); else WARN for messages rejected in the last diagnostics.WINDOW_S s; else OK."""
+        self.counters.tick()
         extra = {"bundle": self.bundle_path, "omega": self.omega.round(6).tolist(), "last_stamp_ns": self.last_stamp}
-        self.diag_pub.publish(diagnostic_array(self, [self.counters.status(extra)]))
+        level = message = None
+        silent = time.monotonic() - self.last_observation if self.last_observation is not None else None
+        if silent is None or silent > self.stale_after_s:
+            level = STALE
+            message = "no observation yet" if silent is None else f"no observation for {silent:.1f} s"
+        self.diag_pub.publish(diagnostic_array(self, [self.counters.status(extra, level, message)]))
 
 
 def main(args=None) -> int:

@@ -79,7 +79,7 @@ def _qos_for(topic: str, namespace: str) -> QoSProfile:
     with a deep queue: a recorder that falls behind for a moment must not drop the oldest messages."""
     if topic in (graph.preference_topic(namespace), graph.active_preference_topic(namespace), graph.bundle_topic(namespace)):
         base = graph.LATCHED
-    elif topic == graph.topic(namespace, "episode"):
+    elif topic in (graph.topic(namespace, "episode"), graph.topic(namespace, "episode_summary")):
         base = graph.EPISODES
     else:
         base = graph.LOCKSTEP

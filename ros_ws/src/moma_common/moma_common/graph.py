@@ -22,6 +22,10 @@ def status_name(node, part: str = "") -> str:
 # observation / action / reward / episode: reliable, volatile; depth absorbs bursts without blocking
 LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
+# realtime observations: only the newest matters (sensor-style depth 1); reliable, so that it still matches
+# the agents' reliable subscriptions (a best-effort writer matches no reliable reader)
+NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
 # preference / policy_bundle: the last value is kept for late-joining nodes
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -113,3 +117,19 @@ def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+WORLD_FRAME = "odom"  # MuJoCo's world frame: fixed and inertial, REP-105's odom
+
+
+def marker(k: int, shape):
+    """A visualization_msgs/Marker for a moma_ac.scene.Shape (pose filled in per step by the sim)."""
+    from visualization_msgs.msg import Marker
+
+    kind = {"box": Marker.CUBE, "sphere": Marker.SPHERE, "cylinder": Marker.CYLINDER}[shape.kind]
+    m = Marker(ns="moma_geoms", id=k, type=kind, action=Marker.ADD)
+    m.header.frame_id = WORLD_FRAME
+    m.scale.x, m.scale.y, m.scale.z = (float(v) for v in shape.scale)
+    m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in shape.rgba)
+    m.text = shape.name
+    return m

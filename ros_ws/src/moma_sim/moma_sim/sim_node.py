@@ -1,10 +1,12 @@
 """sim_node: steps a MOMA-MuJoCo task (moma_ac.testbed) and talks to one policy node per agent.
 
-lockstep: publish every agent's observation (stamp = sim time; header.frame_id = this sim process's run
-id, so that agents tell a restarted sim's stamps from a dead one's late messages), wait until each agent answered that
-stamp with the same preference tag, or action_timeout (then zero torque for the missing agent), step.
-realtime: a timer at the control rate steps with the latest action of each agent; an action older
-than action_timeout is replaced by zero torque.
+lockstep: publish every agent's observation (moma_interfaces/AgentObservation: stamp = sim time; sim_run = this
+process's run id, so that agents tell a restarted sim's stamps from a dead one's late messages), wait until each
+agent answered that stamp with the same omega (AgentAction.preference), or action_timeout (then zero torque for
+the missing agent), step.
+realtime: a timer at the control rate steps with the latest action of each agent; an action is fresh while the
+observation it answers is younger than action_timeout (wall time), else zero torque: a lagging agent's answers
+to old observations do not count as fresh. Observations then keep depth 1 (the newest is what matters).
 
 The sim owns omega: parameter `preference` (set by `ros2 param set`, i.e. the SetParameters service, or
 by any publisher on `preference`, latched or volatile: `ros2 topic pub`, rqt, Foxglove, moma-pref) is
@@ -18,11 +20,10 @@ import functools
 import json
 import time
 import uuid
-from array import array
 from collections import deque
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -32,19 +33,23 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, String
+from visualization_msgs.msg import MarkerArray
+
+from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
 from std_srvs.srv import SetBool, Trigger
 
-from moma_ac import testbed
+from moma_ac import scene, testbed
 from moma_ac.errors import MomaError
-from moma_ac.joint_state import (ObservationEncoder, parse_preference_tag, preference_tag, to_float64_field,
-                                 validate_action)
+from moma_ac.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
 from moma_ac.preferences import validate
 from moma_common import graph
-from moma_common.diagnostics import Counters, diagnostic_array
+from moma_common.diagnostics import ERROR, WARN, WINDOW_S, Counters, diagnostic_array
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
 RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at this period
+REMEMBERED_STAMPS = 256  # realtime: answers to older observations are stale (far beyond any action_timeout)
+MISSES_ERROR = 3  # deadline misses of one agent within diagnostics.WINDOW_S that make its status ERROR
 
 
 class SimNode(Node):
@@ -63,6 +68,8 @@ class SimNode(Node):
         self.episodes = p("episodes", 0, "episodes to run, then exit 0 (0 = forever)", low=0)
         self.realtime_factor = p("realtime_factor", 1.0, "realtime mode: control rate x this", low=1e-3, high=1e3)
         max_steps = p("max_episode_steps", 1000, "episode length (truncation)", low=1)
+        self.markers_hz = p("markers_hz", 30.0, "MarkerArray of the MuJoCo geoms on `markers` at most this often "
+                            "(wall time; 0 = every step)", low=0.0, high=1e4)
         if self.mode not in ("lockstep", "realtime"):
             raise StartupError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
         if not self.action_timeout > 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
@@ -75,22 +82,36 @@ class SimNode(Node):
         self.encoders = [ObservationEncoder(a, *self.env.joint_addresses()) for a in self.spec.agents]
         # messages built once and refilled every step (publish serialises synchronously): no per-step
         # construction, and the constant joint names are set once
-        self.obs_msgs = [JointState(name=list(e.names)) for e in self.encoders]
-        run_id = f"sim_run={uuid.uuid4().hex[:12]}"
-        for msg in self.obs_msgs:
-            msg.header.frame_id = run_id
-        self.clock_msg, self.reward_msg = ClockMsg(), Float32MultiArray()
+        self.run_id = uuid.uuid4().hex[:12]
+        self.obs_msgs = [AgentObservation(name=list(e.names), sim_run=self.run_id) for e in self.encoders]
+        self.clock_msg = ClockMsg()
+        self.reward_msg = ObjectiveVector(objectives=list(self.spec.objectives))
         n, ns = self.spec.n_agents, graph.RELATIVE
-        self.obs_pubs = [self.create_publisher(JointState, graph.observation_topic(ns, i), graph.LOCKSTEP) for i in range(n)]
+        obs_qos = graph.LOCKSTEP if self.mode == "lockstep" else graph.NEWEST
+        self.obs_pubs = [self.create_publisher(AgentObservation, graph.observation_topic(ns, i), obs_qos)
+                         for i in range(n)]
         for i in range(n):
-            self.create_subscription(JointState, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m), graph.LOCKSTEP)
+            self.create_subscription(AgentAction, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m),
+                                     graph.LOCKSTEP)
         # omega's owner listens volatile: every publisher matches, latched (moma-pref) or volatile (ros2 topic
         # pub's default, rqt, Foxglove); the owner itself is what keeps omega for late joiners (active_preference)
         self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN)
         self.active_pub = self.create_publisher(Float32MultiArray, graph.active_preference_topic(ns), graph.LATCHED)
-        self.reward_pub = self.create_publisher(Float32MultiArray, graph.topic(ns, "reward"), graph.LOCKSTEP)
-        self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)
+        self.reward_pub = self.create_publisher(ObjectiveVector, graph.topic(ns, "reward"), graph.LOCKSTEP)
+        self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)  # JSON
+        self.summary_pub = self.create_publisher(EpisodeSummary, graph.topic(ns, "episode_summary"), graph.EPISODES)
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
+        # what RViz / Foxglove show without a URDF: every joint's state, and the geoms as markers in `odom`
+        self.joint_state_pub = self.create_publisher(JointState, graph.topic(ns, "joint_states"), 10)
+        qpos_adr, dof_adr = self.env.joint_addresses()
+        self.joint_names = sorted(qpos_adr, key=qpos_adr.get)
+        self._joint_q = np.array([qpos_adr[j] for j in self.joint_names])
+        self._joint_v = np.array([dof_adr[j] for j in self.joint_names])
+        self.joint_state_msg = JointState(name=self.joint_names)
+        self.scene = scene.for_env(self.env)
+        self.markers_msg = MarkerArray(markers=[graph.marker(k, shape) for k, shape in enumerate(self.scene.shapes)])
+        self.markers_pub = self.create_publisher(MarkerArray, graph.topic(ns, "markers"), 10)
+        self.markers_at = -np.inf
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -106,10 +127,11 @@ class SimNode(Node):
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.apply_preference(self.get_parameter("preference").value)
         self.answered_once = [False] * n
-        self.last_tags = [""] * n  # header.frame_id of each agent's latest valid action
-        self.disagreeing = [False] * n  # lockstep: agent i's last used answer carried another omega (zeroed)
+        self.last_keys = [None] * n  # the omega (preference_key) of each agent's latest valid action
         self.actions = np.zeros((n, self.spec.act_dim))
-        self.action_time = np.full(n, -np.inf)  # wall time of each agent's latest valid action (realtime)
+        # realtime: wall time at which the observation answered by each agent's latest action was published
+        self.action_time = np.full(n, -np.inf)
+        self.published = {}  # realtime: stamp -> wall time published, for the last steps
         self.rate_window = (time.monotonic(), 0)
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
@@ -132,20 +154,28 @@ class SimNode(Node):
         self.publish_observations()
 
     def finish_episode(self, terminated: bool, reason: str = "") -> None:
-        tags = set(self.last_tags)
-        # the omega the agents acted with (their action tags) when they agree; else the topic's latest
-        acting = parse_preference_tag(tags.pop()) if len(tags) == 1 else None
+        keys = set(self.last_keys)
+        # the omega the agents acted with (their answers' preference) when they agree; else the owner's
+        acting = keys.pop() if len(keys) == 1 and None not in keys else None
+        preference = [round(x, 6) for x in acting] if acting else self.preference
         summary = {"episode": self.episode, "seed": self.seed + self.episode, "steps": self.ep_steps,
-                   "return": self.ep_return.tolist(), "terminated": terminated, "preference": acting or self.preference,
+                   "return": self.ep_return.tolist(), "terminated": terminated, "preference": preference,
                    "deadline_misses": self.ep_misses, "mode": self.mode, "task": self.task}
         if reason:
             summary["reason"] = reason
         self.episode_pub.publish(String(data=json.dumps(summary)))
+        typed = EpisodeSummary(task=self.task, mode=self.mode, episode=self.episode, seed=self.seed + self.episode,
+                               steps=self.ep_steps, terminated=bool(terminated), reason=reason,
+                               objectives=list(self.spec.objectives), returns=self.ep_return.tolist(),
+                               preference=list(acting or self.preference_key), deadline_misses=self.ep_misses)
+        graph.ns_to_stamp(self.stamp_ns, typed.header.stamp)
+        self.summary_pub.publish(typed)
         self.get_logger().info(f"episode {self.episode}: return {np.round(self.ep_return, 2).tolist()} "
                                f"in {self.ep_steps} steps (preference {summary['preference']})")
         self.episode += 1
         if self.episodes and self.episode >= self.episodes:
-            self.episode_pub.wait_for_all_acked(Duration(seconds=2.0))  # deliver the summary before exiting
+            for pub in (self.episode_pub, self.summary_pub):  # deliver the summaries before exiting
+                pub.wait_for_all_acked(Duration(seconds=2.0))
             self.done.set_result(0)
             return
         self.start_episode()
@@ -155,8 +185,12 @@ class SimNode(Node):
         if not resend:
             self.disagree_since = None
         self.stamp_ns = int(round(self.total_steps * self.spec.control_dt * 1e9))
-        self.answers = [None] * self.spec.n_agents  # (tag, torques) per agent for this stamp
+        self.answers = [None] * self.spec.n_agents  # (preference key, torques) per agent for this stamp
         self.published_at = time.monotonic()
+        if self.mode == "realtime":
+            self.published[self.stamp_ns] = self.published_at
+            while len(self.published) > REMEMBERED_STAMPS:
+                del self.published[next(iter(self.published))]  # dicts keep insertion order: the oldest first
         qpos, qvel = self.env.raw_state()
         for i, encoder in enumerate(self.encoders):
             msg = self.obs_msgs[i]
@@ -166,13 +200,33 @@ class SimNode(Node):
             self.obs_pubs[i].publish(msg)
         graph.ns_to_stamp(self.stamp_ns, self.clock_msg.clock)
         self.clock_pub.publish(self.clock_msg)
+        if not resend:
+            self.publish_visuals(qpos, qvel)
+
+    def publish_visuals(self, qpos, qvel) -> None:
+        js = self.joint_state_msg
+        graph.ns_to_stamp(self.stamp_ns, js.header.stamp)
+        js.position, js.velocity = to_float64_field(qpos[self._joint_q]), to_float64_field(qvel[self._joint_v])
+        self.joint_state_pub.publish(js)
+        now = time.monotonic()
+        if self.markers_hz and now - self.markers_at < 1.0 / self.markers_hz:
+            return
+        self.markers_at = now
+        positions, quaternions = self.scene.poses()
+        for m, pos, q in zip(self.markers_msg.markers, positions, quaternions):
+            graph.ns_to_stamp(self.stamp_ns, m.header.stamp)
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = pos.tolist()
+            m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = q.tolist()
+        self.markers_pub.publish(self.markers_msg)
 
     def step(self, actions: np.ndarray) -> None:
         _, reward, term, trunc = self.env.step_arrays(actions)
+        # the reward belongs to the step just taken: stamped with that step's sim time
+        graph.ns_to_stamp(self.stamp_ns, self.reward_msg.header.stamp)
         self.total_steps += 1
         self.ep_steps += 1
         self.ep_return += reward
-        self.reward_msg.data = array("f", reward.astype(np.float32).tobytes())
+        self.reward_msg.values = to_float64_field(reward)
         if term or trunc:
             self.reward_pub.publish(self.reward_msg)
             self.finish_episode(term)
@@ -188,29 +242,37 @@ class SimNode(Node):
             self.rate_window = (t0, k + 1)
 
     # --- callbacks ---
-    def on_action(self, i: int, msg: JointState) -> None:
+    def on_action(self, i: int, msg: AgentAction) -> None:
         try:
-            torques = validate_action(msg.effort, msg.name, self.spec.agents[i])
+            torques = validate_action(msg.control, msg.name, self.spec.agents[i])
         except MomaError as e:
             self.counters[i].count("rejected_actions")
             self.get_logger().warn(f"agent_{i}: action rejected: {e}", throttle_duration_sec=1.0)
             return
-        self.last_tags[i] = msg.header.frame_id
+        if msg.sim_run != self.run_id:  # an answer to another (dead) sim process's observation
+            self.counters[i].count("stale_actions")
+            return
+        key = tuple(msg.preference)  # float32 values as Python floats: preference_key of the agent's omega
+        self.last_keys[i] = key
         if self.mode == "realtime":
-            self.actions[i, : len(torques)], self.action_time[i] = torques, time.monotonic()
+            published = self.published.get(graph.stamp_to_ns(msg.header.stamp))
+            if published is None:  # answers an observation older than the ones still remembered
+                self.counters[i].count("stale_actions")
+                return
+            self.actions[i, : len(torques)], self.action_time[i] = torques, published
             return
         if graph.stamp_to_ns(msg.header.stamp) != self.stamp_ns:
             self.counters[i].count("stale_actions")
             return
         self.answered_once[i] = True
-        self.answers[i] = (msg.header.frame_id, torques)
+        self.answers[i] = (key, torques)
         if all(a is not None for a in self.answers):
             self.try_step_lockstep(timed_out=False)
 
     def try_step_lockstep(self, timed_out: bool) -> None:
         if self.paused:
             return
-        behind = [i for i, a in enumerate(self.answers) if a is not None and a[0] != self.preference_tag]
+        behind = [i for i, a in enumerate(self.answers) if a is not None and a[0] != self.preference_key]
         if behind and not timed_out:
             # an agent acts with another omega (the new one has not reached it yet): ask the same step again,
             # so that all agents switch on the same step, for up to action_timeout
@@ -229,11 +291,9 @@ class SimNode(Node):
                 self.ep_misses[i] += 1
             elif i in behind:  # never run the team with mixed omegas: this agent's torque is zeroed
                 self.counters[i].count("preference_disagreements")
-                self.disagreeing[i] = True
-                self.get_logger().error(f"agent_{i} acts with {a[0]}, not {self.preference_tag}: zero torque",
-                                        throttle_duration_sec=1.0)
+                self.get_logger().error(f"agent_{i} acts with omega {[round(x, 6) for x in a[0]]}, not "
+                                        f"{self.preference}: zero torque", throttle_duration_sec=1.0)
             else:
-                self.disagreeing[i] = False
                 actions[i, : len(a[1])] = a[1]
         self.step(actions)
 
@@ -278,12 +338,12 @@ class SimNode(Node):
                 self.apply_preference(prm.value)
 
     def apply_preference(self, values) -> None:
-        """Publish the validated omega latched for the agents; remember the tag their answers must carry."""
+        """Publish the validated omega latched for the agents; remember the omega their answers must carry."""
         omega = validate(values, self.spec.n_objectives).astype(np.float32)
         self.active_pub.publish(Float32MultiArray(data=omega.tolist()))
-        # the agents validate what they receive (float32) again: the tag they will write is computed the same way
-        self.preference_tag = preference_tag(validate(omega, self.spec.n_objectives).astype(np.float32))
-        self.preference = parse_preference_tag(self.preference_tag)
+        # the agents validate what they receive (float32) again: the omega they will answer with is computed the same way
+        self.preference_key = preference_key(validate(omega, self.spec.n_objectives))
+        self.preference = [round(x, 6) for x in self.preference_key]
         self.get_logger().info(f"preference now {self.preference}")
 
     def on_preference(self, msg: Float32MultiArray) -> None:
@@ -308,17 +368,27 @@ class SimNode(Node):
         return response
 
     def publish_diagnostics(self) -> None:
+        """Levels from the last WINDOW_S seconds: ERROR for an agent acting with another omega or missing
+        MISSES_ERROR deadlines, WARN for fewer misses or rejected messages, OK once they stop."""
+        for c in (self.sim_counters, *self.counters):
+            c.tick()
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
                  "mode": self.mode, "paused": self.paused}
         if self.round_trips:
             p50, p99 = np.percentile(np.array(self.round_trips) * 1e3, [50, 99])
             extra.update(round_trip_p50_ms=round(float(p50), 3), round_trip_p99_ms=round(float(p99), 3))
         extra["preference"] = self.preference
-        statuses = [self.sim_counters.status(extra)] + [c.status() for c in self.counters]
-        for i, disagreeing in enumerate(self.disagreeing):
-            if disagreeing:
-                statuses[1 + i].level = DiagnosticStatus.ERROR
-                statuses[1 + i].message = f"acts with another omega than {self.preference} (zero torque)"
+        statuses = [self.sim_counters.status(extra)]
+        for i, c in enumerate(self.counters):
+            misses, disagreements = c.recent("deadline_misses"), c.recent("preference_disagreements")
+            level = message = None
+            if disagreements:
+                level, message = ERROR, (f"acts with another omega than {self.preference}: zero torque on "
+                                         f"{disagreements} step(s) in the last {WINDOW_S} s")
+            elif misses:
+                level = ERROR if misses >= MISSES_ERROR else WARN
+                message = f"{misses} deadline miss(es) (zero torque) in the last {WINDOW_S} s"
+            statuses.append(c.status(level=level, message=message))
         self.diag_pub.publish(diagnostic_array(self, statuses))
 
 

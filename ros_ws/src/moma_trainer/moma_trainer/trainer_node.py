@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 
 from moma_ac import bundle as bundles
@@ -20,6 +22,7 @@ from moma_ac.errors import MomaError
 from moma_ac.metrics import NAMES, summary_line
 from moma_ac.training import RunConfig, Trainer
 from moma_common import graph
+from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, check_parameters
 
@@ -48,6 +51,28 @@ class TrainerNode(Node):
             raise StartupError(str(e)) from None
         self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
         self.progress_pub = self.create_publisher(String, graph.topic(ns, "training_progress"), 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.counters = Counters(graph.status_name(self))
+        self.last_summary: dict = {}
+        self.stopped = threading.Event()
+        # training runs in the main thread: a small thread reports on /diagnostics once a second meanwhile
+        threading.Thread(target=self.report_loop, daemon=True).start()
+
+    def report_loop(self) -> None:
+        while not self.stopped.wait(1.0):
+            self.report()
+
+    def report(self) -> None:
+        now, step = time.monotonic(), self.trainer.state["step"]
+        t0, step0 = getattr(self, "_last_report", (now, step))
+        self._last_report = (now, step)
+        self.counters.tick()
+        extra = {"step": step, "steps_total": self.trainer.run.steps,
+                 "env_steps_per_s": round((step - step0) / max(now - t0, 1e-9), 1),
+                 **{k: self.last_summary[k] for k in self.last_summary if k in NAMES}}
+        done = "finished" if step >= self.trainer.run.steps else "training"
+        self.diag_pub.publish(diagnostic_array(self, [self.counters.status(
+            extra, message=f"{done} {self.trainer.run.algo} on {self.trainer.run.task}: step {step}")]))
 
     def export(self, row: dict) -> Path:
         t = self.trainer
@@ -59,6 +84,7 @@ class TrainerNode(Node):
 
     def on_eval(self, row: dict) -> None:
         summary = {k: row[k] for k in ("step", "episode", *NAMES, "wall_s")}
+        self.last_summary = summary
         self.progress_pub.publish(String(data=json.dumps(summary)))
         final = row["step"] >= self.trainer.run.steps
         if self.export_mode == "each_eval" or final:
@@ -77,6 +103,8 @@ def main(args=None) -> int:
         node = TrainerNode()
         check_parameters(node)
         node.trainer.train()
+        node.stopped.set()
+        node.report()  # the final state, even for a run shorter than one report period
         # transient_local lives only as long as its writer: stay a moment so that nodes still being
         # discovered get the final bundle, then make sure every matched one acknowledged it
         time.sleep(node.linger_s)
@@ -92,6 +120,7 @@ def main(args=None) -> int:
         return 130
     finally:
         if node is not None:
+            node.stopped.set()
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -1,0 +1,74 @@
+"""The robot visible without a URDF: the sim's MarkerArray (frame odom) and joint_states match MuJoCo's state of
+the same episode replayed offline, and scripts/draw_markers.py draws a received MarkerArray."""
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import torch
+
+from conftest import REPO
+from ros_graph import policy_cmd, sim_cmd
+
+TASK, SEED, STEPS, OMEGA = "HalfCheetah-2x3", 4, 30, [0.7, 0.3]
+
+
+def offline_states(bundle_path):
+    """Per step k (stamp k * dt): the scene poses and qpos of the state the sim publishes before stepping."""
+    from moma_ac import bundle, scene, testbed
+    torch.set_num_threads(1)
+    policy = bundle.team_policy(bundle.load_team(bundle_path), per_message=True)
+    env = testbed.make(TASK, max_episode_steps=STEPS)
+    sc = scene.for_env(env)
+    obs = env.reset_arrays(seed=SEED).astype(np.float32)
+    out = []
+    for _ in range(STEPS):
+        pos, quat = sc.poses()
+        out.append((pos.copy(), quat.copy(), env.raw_state()[0].copy()))
+        obs, _, term, trunc = env.step_arrays(policy(obs[None], np.array([OMEGA], dtype=np.float32))[0])
+        obs = obs.astype(np.float32)
+    return out, env.spec.control_dt, sc
+
+
+def test_markers_and_joint_states_match_mujoco(ros, actor_and_bundle, tmp_path):
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import MarkerArray
+    procs, lis = ros
+    _, path = actor_and_bundle
+    got, lock = {"markers": [], "joints": []}, threading.Lock()
+    keep = lambda key: lambda m: (lock.acquire(), got[key].append(m), lock.release())
+    lis.node.create_subscription(MarkerArray, "/moma/markers", keep("markers"), 100)
+    lis.node.create_subscription(JointState, "/moma/joint_states", keep("joints"), 100)
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=OMEGA))
+    lis.wait_for(lambda: all(f"agent_{i}_policy" in lis.diag for i in range(2)), 60, "both agents up")
+    procs.start("sim", sim_cmd(seed=SEED, episodes=1, max_episode_steps=STEPS, preference=OMEGA, markers_hz=0.0))
+    lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
+    states, dt, sc = offline_states(path)
+    with lock:
+        markers, joints = list(got["markers"]), list(got["joints"])
+    assert len(markers) >= STEPS - 5 and len(joints) >= STEPS - 5  # the first ones may precede discovery
+    for msg in markers:
+        m0 = msg.markers[0]
+        k = round((m0.header.stamp.sec + m0.header.stamp.nanosec * 1e-9) / dt)
+        pos, quat, _ = states[k]
+        assert [m.text for m in msg.markers] == [s.name for s in sc.shapes]
+        assert {m.header.frame_id for m in msg.markers} == {"odom"}
+        got_pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msg.markers])
+        got_q = np.array([[m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z]
+                          for m in msg.markers])
+        np.testing.assert_allclose(got_pos, pos, atol=1e-9)
+        np.testing.assert_allclose(got_q, quat, atol=1e-9)
+    names = list(joints[0].name)
+    assert {"rootx", "rootz", "rooty", "bthigh", "ffoot"} <= set(names)
+    from moma_ac import testbed
+    qpos_adr, _ = testbed.make(TASK).joint_addresses()
+    for msg in joints:
+        k = round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / dt)
+        np.testing.assert_allclose(msg.position, states[k][2][[qpos_adr[n] for n in names]], atol=1e-9)
+
+    png = tmp_path / "markers.png"
+    sys.path.insert(0, str(REPO / "scripts"))
+    import draw_markers
+    draw_markers.draw(markers[-1], str(png))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
