@@ -33,17 +33,27 @@ for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-
 done
 if [ -d ros_ws/src ] && ls ros_ws/src/*/package.xml >/dev/null 2>&1; then
   echo "[setup] colcon build of ros_ws"
+  # vendored tf2_msgs/TFMessage only where no real tf2_msgs exists (the PyPI wheels have none)
+  rm -f ros_ws/src/vendor/tf2_msgs/COLCON_IGNORE
+  python - <<'PY' && touch ros_ws/src/vendor/tf2_msgs/COLCON_IGNORE || true
+import importlib.util, os, sys
+spec = importlib.util.find_spec("tf2_msgs")
+sys.exit(0 if spec and os.path.join(os.getcwd(), "ros_ws") not in (spec.origin or "") else 1)
+PY
   # the venv is the ROS prefix (the PyPI wheels install their CMake configs and ament index under it)
   (cd ros_ws && AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" \
      CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" \
      colcon --log-base log build --symlink-install --event-handlers console_cohesion- \
        --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF >/tmp/moma-colcon.log 2>&1) \
     || { tail -30 /tmp/moma-colcon.log >&2; echo "[setup] error: colcon build failed" >&2; exit 1; }
-  # moma_interfaces usable from the venv without sourcing install/setup.bash: its libraries where the wheels'
-  # bootstrapper puts LD_LIBRARY_PATH (.venv/lib), its Python package on the path, its .msg files under share/
-  idl=ros_ws/install/moma_interfaces
-  ln -sf "$PWD/$idl"/lib/lib*.so .venv/lib/
-  ln -sfn "$PWD/$idl/share/moma_interfaces" .venv/share/moma_interfaces
-  ls -d "$PWD/$idl"/lib/python3*/site-packages >> "$site/moma_ros.pth"
+  # the message packages usable from the venv without sourcing install/setup.bash: their libraries where the
+  # wheels' bootstrapper puts LD_LIBRARY_PATH (.venv/lib), their Python packages on the path, .msg files in share/
+  for pkg in moma_interfaces tf2_msgs; do
+    idl=ros_ws/install/$pkg
+    [ -d "$idl/lib" ] || continue
+    ln -sf "$PWD/$idl"/lib/lib*.so .venv/lib/
+    ln -sfn "$PWD/$idl/share/$pkg" ".venv/share/$pkg"
+    ls -d "$PWD/$idl"/lib/python3*/site-packages >> "$site/moma_ros.pth"
+  done
 fi
 echo "[setup] ok"

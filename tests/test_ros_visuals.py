@@ -1,4 +1,4 @@
-"""The robot visible without a URDF: the sim's MarkerArray (frame odom) and joint_states match MuJoCo's state of
+"""The robot visible without a URDF: the sim's MarkerArray (frame odom), TF odom -> torso and joint_states match MuJoCo's state of
 the same episode replayed offline, and scripts/draw_markers.py draws a received MarkerArray."""
 import subprocess
 import sys
@@ -24,7 +24,7 @@ def offline_states(bundle_path):
     out = []
     for _ in range(STEPS):
         pos, quat = sc.poses()
-        out.append((pos.copy(), quat.copy(), env.raw_state()[0].copy()))
+        out.append((pos.copy(), quat.copy(), env.raw_state()[0].copy(), *sc.root_pose()))
         obs, _, term, trunc = env.step_arrays(policy(obs[None], np.array([OMEGA], dtype=np.float32))[0])
         obs = obs.astype(np.float32)
     return out, env.spec.control_dt, sc
@@ -32,26 +32,35 @@ def offline_states(bundle_path):
 
 def test_markers_and_joint_states_match_mujoco(ros, actor_and_bundle, tmp_path):
     from sensor_msgs.msg import JointState
+    from tf2_msgs.msg import TFMessage
     from visualization_msgs.msg import MarkerArray
     procs, lis = ros
     _, path = actor_and_bundle
-    got, lock = {"markers": [], "joints": []}, threading.Lock()
+    got, lock = {"markers": [], "joints": [], "tf": []}, threading.Lock()
     keep = lambda key: lambda m: (lock.acquire(), got[key].append(m), lock.release())
     lis.node.create_subscription(MarkerArray, "/moma/markers", keep("markers"), 100)
     lis.node.create_subscription(JointState, "/moma/joint_states", keep("joints"), 100)
+    lis.node.create_subscription(TFMessage, "/tf", keep("tf"), 100)
+    # the sim first, and its topics matched before the agents let it step (a 30-step episode takes well under a
+    # second); it keeps running (episodes=0) so nothing is lost to its exit: episode 0 is stamps 0..STEPS-1
+    procs.start("sim", sim_cmd(seed=SEED, episodes=0, max_episode_steps=STEPS, preference=OMEGA, markers_hz=0.0))
+    lis.wait_for(lambda: all(lis.node.count_publishers(t) >= 1 for t in ("/moma/markers", "/moma/joint_states", "/tf")),
+                 30, "the sim's visual topics")
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=OMEGA))
-    lis.wait_for(lambda: all(f"agent_{i}_policy" in lis.diag for i in range(2)), 60, "both agents up")
-    procs.start("sim", sim_cmd(seed=SEED, episodes=1, max_episode_steps=STEPS, preference=OMEGA, markers_hz=0.0))
-    lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
+    lis.wait_for(lambda: len(lis.episodes) >= 1, 60, "one episode")
     states, dt, sc = offline_states(path)
+    first = lambda msgs, stamp: [m for m in msgs if round((lambda t: t.sec + t.nanosec * 1e-9)(stamp(m)) / dt) < STEPS]
     with lock:
-        markers, joints = list(got["markers"]), list(got["joints"])
-    assert len(markers) >= STEPS - 5 and len(joints) >= STEPS - 5  # the first ones may precede discovery
+        markers = first(got["markers"], lambda m: m.markers[0].header.stamp)
+        joints = first(got["joints"], lambda m: m.header.stamp)
+        tfs = first(got["tf"], lambda m: m.transforms[0].header.stamp)
+    # every step's messages (stamp 0's first publication may precede the match)
+    assert len(markers) >= STEPS - 1 and len(joints) >= STEPS - 1 and len(tfs) >= STEPS - 1
     for msg in markers:
         m0 = msg.markers[0]
         k = round((m0.header.stamp.sec + m0.header.stamp.nanosec * 1e-9) / dt)
-        pos, quat, _ = states[k]
+        pos, quat = states[k][:2]
         assert [m.text for m in msg.markers] == [s.name for s in sc.shapes]
         assert {m.header.frame_id for m in msg.markers} == {"odom"}
         got_pos = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msg.markers])
@@ -66,6 +75,17 @@ def test_markers_and_joint_states_match_mujoco(ros, actor_and_bundle, tmp_path):
     for msg in joints:
         k = round((msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9) / dt)
         np.testing.assert_allclose(msg.position, states[k][2][[qpos_adr[n] for n in names]], atol=1e-9)
+
+    # odom -> torso (REP-105), with the markers
+    for msg in tfs:
+        (t,) = msg.transforms
+        assert (t.header.frame_id, t.child_frame_id) == ("odom", "torso")
+        k = round((t.header.stamp.sec + t.header.stamp.nanosec * 1e-9) / dt)
+        xyz, wxyz = states[k][3:]
+        np.testing.assert_allclose([t.transform.translation.x, t.transform.translation.y, t.transform.translation.z], xyz,
+                                   atol=1e-9)
+        r = t.transform.rotation
+        np.testing.assert_allclose([r.w, r.x, r.y, r.z], wxyz, atol=1e-9)
 
     png = tmp_path / "markers.png"
     sys.path.insert(0, str(REPO / "scripts"))

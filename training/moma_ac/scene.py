@@ -28,6 +28,7 @@ class Scene:
         import mujoco
 
         self.mujoco, self.data = mujoco, data
+        self.root_body = model.body(1).name  # the free-floating body the root joints move (torso)
         g = mujoco.mjtGeom
         shapes = []
         for i in range(model.ngeom):
@@ -61,6 +62,11 @@ class Scene:
         for k, mat in enumerate(self.data.geom_xmat[self._geom]):
             self.mujoco.mju_mat2Quat(quat[k], mat)
         return pos, quat
+
+
+    def root_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """World position and orientation (w, x, y, z) of the root body: the odom -> <root> transform."""
+        return self.data.xpos[1].copy(), self.data.xquat[1].copy()
 
 
 def for_env(env) -> Scene:

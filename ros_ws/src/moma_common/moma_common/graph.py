@@ -122,13 +122,13 @@ def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float
 WORLD_FRAME = "odom"  # MuJoCo's world frame: fixed and inertial, REP-105's odom
 
 
-def marker(k: int, shape):
+def marker(k: int, shape, frame_id: str = WORLD_FRAME):
     """A visualization_msgs/Marker for a moma_ac.scene.Shape (pose filled in per step by the sim)."""
     from visualization_msgs.msg import Marker
 
     kind = {"box": Marker.CUBE, "sphere": Marker.SPHERE, "cylinder": Marker.CYLINDER}[shape.kind]
     m = Marker(ns="moma_geoms", id=k, type=kind, action=Marker.ADD)
-    m.header.frame_id = WORLD_FRAME
+    m.header.frame_id = frame_id
     m.scale.x, m.scale.y, m.scale.z = (float(v) for v in shape.scale)
     m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in shape.rgba)
     m.text = shape.name

@@ -32,7 +32,9 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
+from geometry_msgs.msg import TransformStamped
 from std_msgs.msg import Float32MultiArray, String
+from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
@@ -68,6 +70,8 @@ class SimNode(Node):
         self.episodes = p("episodes", 0, "episodes to run, then exit 0 (0 = forever)", low=0)
         self.realtime_factor = p("realtime_factor", 1.0, "realtime mode: control rate x this", low=1e-3, high=1e3)
         max_steps = p("max_episode_steps", 1000, "episode length (truncation)", low=1)
+        self.frame_prefix = p("frame_prefix", "", "prefix of the TF frame ids (odom, torso), as robot_state_publisher's: "
+                              "e.g. robot2/ for a second stack on one /tf")
         self.markers_hz = p("markers_hz", 30.0, "MarkerArray of the MuJoCo geoms on `markers` at most this often "
                             "(wall time; 0 = every step)", low=0.0, high=1e4)
         if self.mode not in ("lockstep", "realtime"):
@@ -109,8 +113,13 @@ class SimNode(Node):
         self._joint_v = np.array([dof_adr[j] for j in self.joint_names])
         self.joint_state_msg = JointState(name=self.joint_names)
         self.scene = scene.for_env(self.env)
-        self.markers_msg = MarkerArray(markers=[graph.marker(k, shape) for k, shape in enumerate(self.scene.shapes)])
+        odom = self.frame_prefix + graph.WORLD_FRAME
+        self.markers_msg = MarkerArray(markers=[graph.marker(k, shape, odom) for k, shape in enumerate(self.scene.shapes)])
         self.markers_pub = self.create_publisher(MarkerArray, graph.topic(ns, "markers"), 10)
+        self.tf_msg = TFMessage(transforms=[TransformStamped()])
+        self.tf_msg.transforms[0].header.frame_id = odom
+        self.tf_msg.transforms[0].child_frame_id = self.frame_prefix + self.scene.root_body
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)  # global, as every TF listener expects
         self.markers_at = -np.inf
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
@@ -218,6 +227,12 @@ class SimNode(Node):
             m.pose.position.x, m.pose.position.y, m.pose.position.z = pos.tolist()
             m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = q.tolist()
         self.markers_pub.publish(self.markers_msg)
+        tf = self.tf_msg.transforms[0]
+        graph.ns_to_stamp(self.stamp_ns, tf.header.stamp)
+        (x, y, z), (qw, qx, qy, qz) = (v.tolist() for v in self.scene.root_pose())
+        tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = x, y, z
+        tf.transform.rotation.w, tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z = qw, qx, qy, qz
+        self.tf_pub.publish(self.tf_msg)
 
     def step(self, actions: np.ndarray) -> None:
         _, reward, term, trunc = self.env.step_arrays(actions)
