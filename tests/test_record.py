@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+import yaml
 import signal
 import sys
 import time
@@ -29,12 +30,10 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
     rec = procs.start("record", [sys.executable, "-m", "moma_bringup.record", "--out", str(out)])
     sim = procs.start("sim", sim_cmd(episodes=1, max_episode_steps=40, seed=2, preference=[0.6, 0.4]))
     obs0, act1 = lis.graph.observation_topic("/moma", 0), lis.graph.action_topic("/moma", 1)
-    # agents start once the recorder subscribed (sim + listener + recorder on each action topic)
-    wait_graph(lambda: lis.node.count_subscribers(act1) >= 3 and lis.node.count_subscribers(obs0) >= 1, 30,
-               "the recorder's subscriptions")
-    # the sim waits paused until both agents are up and have discovered the graph (their /diagnostics reach
-    # the listener): a 40-step episode takes well under a second, shorter than a new writer's discovery of
-    # the recorder, so stepping as soon as the agents answer could outrun the recording of their first actions
+    # the recorder subscribes to a topic once it has a publisher (whose QoS it records): the sim's first
+    wait_graph(lambda: lis.node.count_subscribers(obs0) >= 1, 30, "the recorder's subscription to the sim")
+    # the sim waits paused until both agents are up and the recorder subscribed to their actions: a 40-step
+    # episode takes well under a second, shorter than a new writer's discovery of the recorder
     from std_srvs.srv import SetBool
     pause = lis.node.create_client(SetBool, "/moma/sim/pause")
     assert pause.wait_for_service(timeout_sec=20)
@@ -43,6 +42,7 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[0.6, 0.4]))
     lis.wait_for(lambda: all(f"agent_{i}_policy" in lis.diag for i in range(2)), 60, "both agents' diagnostics")
+    wait_graph(lambda: lis.node.count_subscribers(act1) >= 3, 30, "the recorder's subscriptions to the agents")
     answer = pause.call_async(SetBool.Request(data=False))
     lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
     assert sim.wait(timeout=20) == 0  # the sim has published everything; the recorder drains what is in flight
@@ -54,6 +54,13 @@ def test_record_a_lockstep_episode_to_mcap(ros, actor_and_bundle, tmp_path):
         summary = make_reader(f).get_summary()
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    # each channel says what its publishers offered (rosbag2's YAML), so a replay keeps latched topics latched
+    qos = {c.topic: yaml.safe_load(c.metadata["offered_qos_profiles"]) for c in summary.channels.values()}
+    for topic, durability in (("/moma/active_preference", "transient_local"), ("/moma/episode", "transient_local"),
+                              ("/moma/episode_summary", "transient_local"), (obs0, "volatile"), (act1, "volatile")):
+        assert qos[topic] and {q["durability"] for q in qos[topic]} == {durability}, (topic, qos[topic])
+        assert {q["reliability"] for q in qos[topic]} == {"reliable"}
+    assert {q["avoid_ros_namespace_conventions"] for qs in qos.values() for q in qs} == {False}
     by_topic = {}
     for m in read_ros2_messages(str(out)):
         by_topic.setdefault(m.channel.topic, []).append(m.ros_msg)

@@ -6,6 +6,7 @@ import signal
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 from conftest import BIN, run_cli
@@ -39,12 +40,12 @@ def test_policy_node_refuses_a_bundle_for_another_task(actor_and_bundle):
 
 
 # --- 1. topics ----------------------------------------------------------------------------------
-def start_agent_0_with_observation_sender(procs, lis, path):
+def start_agent_0_with_observation_sender(procs, lis, path, **params):
     """Agent 0 of the bundle, and send(stamp_s, names, position, velocity, run) publishing its observations."""
     from moma_interfaces.msg import AgentObservation
     from moma_ac import testbed
     from moma_ac.joint_state import observation_fields
-    procs.start("agent_0", policy_cmd(path, 0))
+    procs.start("agent_0", policy_cmd(path, 0, **params))
     pub = lis.node.create_publisher(AgentObservation, "/moma/agent_0/observation", lis.graph.LOCKSTEP)
     lis.wait_for(lambda: "agent_0_policy" in lis.diag and pub.get_subscription_count() > 0, 30, "agent up")
     spec = testbed.task_spec("HalfCheetah-2x3").agents[0]
@@ -57,6 +58,25 @@ def start_agent_0_with_observation_sender(procs, lis, path):
         m.name, m.position, m.velocity = list(n), [float(x) for x in p], [float(x) for x in v]
         pub.publish(m)
     return send, names, pos, vel
+
+
+def test_policy_node_offers_ros2_control_commands(ros, actor_and_bundle):
+    """command_topic: the same answer also as ros2_control's Float64MultiArray, scaled by command_gains."""
+    from std_msgs.msg import Float64MultiArray
+    procs, lis = ros
+    _, path = actor_and_bundle
+    commands = []
+    lis.node.create_subscription(Float64MultiArray, "/moma/agent_0_effort_controller/commands",
+                                 lambda m: lis._notify(lambda: commands.append(list(m.data))), 10)
+    send, *_ = start_agent_0_with_observation_sender(
+        procs, lis, path, command_topic="agent_0_effort_controller/commands", command_gains=[120.0, 90.0, 60.0])
+    lis.wait_for(lambda: lis.node.count_publishers("/moma/agent_0_effort_controller/commands") == 1, 20, "the commands")
+    send(3)
+    lis.wait_for(lambda: bool(commands) and len(lis.actions[0]) == 1, 10, "an answer and its command")
+    np.testing.assert_allclose(commands[0], np.array([120.0, 90.0, 60.0]) * np.array(lis.actions[0][0][2]), rtol=1e-12)
+    bad = subprocess.run(policy_cmd(path, 0, command_topic="c/commands", command_gains=[1.0, 2.0]),
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "command_gains: 2 values" in bad.stderr
 
 
 def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):

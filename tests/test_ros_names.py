@@ -62,11 +62,19 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
             li.close()
 
 
-def _call(lis, client, request):
+def _call(lis, client, request, attempts: int = 4):
+    """A service call, asked again when no answer comes: Fast DDS drops a response whose reader it has not
+    matched yet ("failed to send response (timeout)"), which happens to calls made right after discovery.
+    The calls here are idempotent (get, describe, a refused set)."""
     assert client.wait_for_service(timeout_sec=20)
-    fut = client.call_async(request)
-    lis.wait_for(lambda: fut.done(), 20, "the service's answer")
-    return fut.result()
+    for attempt in range(attempts):
+        fut = client.call_async(request)
+        try:
+            lis.wait_for(lambda: fut.done(), 5, "the service's answer")
+            return fut.result()
+        except AssertionError:
+            client.remove_pending_request(fut)
+    raise AssertionError(f"no answer from {client.service_name} after {attempts} calls")
 
 
 @pytest.mark.parametrize("node, name, value", [("/moma/sim", "task", "Hopper-3x1"), ("/moma/sim", "mode", "realtime"),

@@ -15,7 +15,7 @@ import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from std_msgs.msg import Float32MultiArray, String
+from std_msgs.msg import Float32MultiArray, Float64MultiArray, String
 
 from moma_interfaces.msg import AgentAction, AgentObservation
 
@@ -50,6 +50,11 @@ class PolicyNode(Node):
         initial = list(p("initial_preference", [0.0], "omega until the first active_preference arrives "
                          "([0.0] = uniform)"))
         task = p("task", "", "optional: refuse a bundle trained for another task")
+        command_topic = p("command_topic", "", "also publish ros2_control's convention: std_msgs/Float64MultiArray "
+                          "of command_gains x control on this topic, e.g. agent_0_effort_controller/commands "
+                          "('' = off)")
+        gains = list(p("command_gains", [1.0], "per actuated joint (or one for all): the factor from normalised "
+                       "control to the controller's command, e.g. the MuJoCo gear for N.m", ))
         stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
                           "observation", low=1)
         ns = graph.RELATIVE
@@ -72,6 +77,14 @@ class PolicyNode(Node):
         self.last_stamp = -1
         self.sim_run = ""  # the sim process's run id of the latest observation
         self.pub = self.create_publisher(AgentAction, graph.action_topic(ns, self.index), graph.LOCKSTEP)
+        self.command_pub = None
+        if command_topic:
+            n_act = self.policy.spec.act_dim
+            if len(gains) not in (1, n_act) or not all(np.isfinite(gains)):
+                raise StartupError(f"command_gains: {len(gains)} values; give 1 or {n_act} finite values")
+            self.command_gains = np.broadcast_to(np.asarray(gains, dtype=np.float64), (n_act,)).copy()
+            self.command_msg = Float64MultiArray()
+            self.command_pub = self.create_publisher(Float64MultiArray, command_topic, graph.LOCKSTEP)
         self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
                                  graph.LOCKSTEP)
         # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
@@ -110,8 +123,12 @@ class PolicyNode(Node):
         out.header.stamp = msg.header.stamp
         out.sim_run = msg.sim_run
         out.preference = self.omega_field
-        out.control = to_float64_field(policy.step(obs, self.omega_f32))
+        control = policy.step(obs, self.omega_f32)
+        out.control = to_float64_field(control)
         self.pub.publish(out)
+        if self.command_pub is not None:  # ros2_control's forward command controllers: data only, joint order
+            self.command_msg.data = to_float64_field(self.command_gains * control)
+            self.command_pub.publish(self.command_msg)
 
     @property
     def omega(self) -> np.ndarray:

@@ -74,6 +74,27 @@ def message_definition(type_name: str) -> str:
     return "\n".join(p.rstrip("\n") for p in parts) + "\n"
 
 
+def _duration(d) -> dict:
+    sec, nsec = divmod(int(d.nanoseconds), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def offered_qos_profiles(endpoints) -> str:
+    """rosbag2's `offered_qos_profiles` channel metadata (MCAP ros2 profile, rosbag2 metadata version 9 as in
+    Jazzy): a YAML list with each publisher's offered QoS, so `ros2 bag play` offers the same QoS again (a
+    latched topic stays latched on replay)."""
+    import yaml
+
+    name = lambda policy: policy.name.lower()  # the rmw strings: keep_last, reliable, transient_local, ...
+    profiles = [{"history": name(q.history), "depth": int(q.depth), "reliability": name(q.reliability),
+                 "durability": name(q.durability), "deadline": _duration(q.deadline),
+                 "lifespan": _duration(q.lifespan), "liveliness": name(q.liveliness),
+                 "liveliness_lease_duration": _duration(q.liveliness_lease_duration),
+                 "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)}
+                for q in (e.qos_profile for e in endpoints)]
+    return yaml.safe_dump(profiles, sort_keys=False)
+
+
 def _qos_for(topic: str, namespace: str) -> QoSProfile:
     """The publisher's reliability and durability (so latched values published before we joined arrive),
     with a deep queue: a recorder that falls behind for a moment must not drop the oldest messages."""
@@ -109,6 +130,9 @@ class Recorder:
         for topic, types in self.node.get_topic_names_and_types():
             if topic in self.channels or not self.wanted(topic) or len(types) != 1:
                 continue
+            publishers = self.node.get_publishers_info_by_topic(topic)
+            if not publishers:  # only subscribers so far: recorded once a publisher offers its QoS
+                continue
             type_name = types[0]
             pkg, _, name = type_name.partition("/msg/")
             try:
@@ -120,8 +144,10 @@ class Recorder:
                 self.node.get_logger().warn(f"not recording {topic} ({type_name}): {e}")
                 continue
             self.schemas[type_name] = schema
+            qos = offered_qos_profiles(publishers)
             channel = self.writer.register_channel(topic=topic, message_encoding="cdr",
-                                                   schema_id=self.schemas[type_name])
+                                                   schema_id=self.schemas[type_name],
+                                                   metadata={"offered_qos_profiles": qos})
             self.channels[topic], self.counts[topic] = channel, 0
             self._subs.append(self.node.create_subscription(
                 msg_type, topic, lambda data, t=topic: self.write(t, data), _qos_for(topic, self.namespace), raw=True))
