@@ -1,8 +1,10 @@
 """One agent's forward pass as the policy node runs it (AgentPolicy.step, numpy) vs the torch module path
-(AgentPolicy.__call__), with warm caches and with the caches flushed between calls.
+(AgentPolicy.__call__) and the node's onnxruntime backend (the bundle's agent_0.onnx, exported to a temp copy),
+with warm caches and with the caches flushed between calls.
 
     python bench/policy_step.py [BUNDLE] [--calls 3000]
-prints `policy_step_speedup_cold=... policy_step_speedup_warm=...` with the microseconds per call. Why cold:
+prints `policy_step_speedup_cold=... policy_step_speedup_warm=...` (numpy step vs torch) and
+`onnxruntime_over_numpy_cold=... _warm=...` (the onnxruntime backend's cost per message / the numpy step's). Why cold:
 in the running stack the other processes share the cores and evict a node's caches between two messages.
 """
 from __future__ import annotations
@@ -40,13 +42,25 @@ def main() -> None:
     obs = np.random.default_rng(0).normal(size=agent.input_obs_dim).astype(np.float32)
     w = np.full(agent.omega_dim, 1.0 / agent.omega_dim, dtype=np.float32)
     flush = np.zeros(8 << 20, dtype=np.uint8)
+    import shutil
+    import tempfile
+
+    from moma_ac.onnx_export import OnnxAgent, export_bundle
+    tmp = Path(tempfile.mkdtemp()) / "bundle"
+    shutil.copytree(a.bundle, tmp)
+    entry = export_bundle(tmp)[0]
+    session, n = OnnxAgent(tmp / entry["file"], entry["sha256"]), agent.spec.obs_dim
+    onnx_step = lambda o, w_: session.step(o[:n], w_)  # what the node's onnxruntime backend calls per message
     out = {}
-    for name, fn in (("torch", agent), ("step", agent.step)):
+    for name, fn in (("torch", agent), ("step", agent.step), ("onnx", onnx_step)):
         per_call_us(fn, obs, w, 500, None)  # warm-up
         out[name] = (per_call_us(fn, obs, w, a.calls, None), per_call_us(fn, obs, w, a.calls, flush))
-    (tw, tc), (sw, sc) = out["torch"], out["step"]
+    (tw, tc), (sw, sc), (ow, oc) = out["torch"], out["step"], out["onnx"]
     print(f"policy_step_speedup_cold={tc / sc:.2f} policy_step_speedup_warm={tw / sw:.2f} (step {sc:.1f} us cold, "
           f"{sw:.1f} warm; torch module path {tc:.1f} cold, {tw:.1f} warm; agent 0 of {Path(a.bundle).name})")
+    print(f"onnxruntime_over_numpy_cold={oc / sc:.2f} onnxruntime_over_numpy_warm={ow / sw:.2f} (onnxruntime backend "
+          f"{oc:.1f} us cold, {ow:.1f} warm, 1 thread)")
+    shutil.rmtree(tmp.parent)
 
 
 if __name__ == "__main__":

@@ -79,6 +79,23 @@ def test_policy_node_offers_ros2_control_commands(ros, actor_and_bundle):
     assert bad.returncode == 2 and "command_gains: 2 values" in bad.stderr
 
 
+def test_policy_node_onnxruntime_backend_answers_like_numpy(ros, actor_and_bundle):
+    """backend:=onnxruntime runs the bundle's agent_<i>.onnx (moma-export --onnx); a bundle without them is refused."""
+    from moma_ac import bundle, onnx_export
+    procs, lis = ros
+    _, path = actor_and_bundle
+    bad = subprocess.run(policy_cmd(path, 0, backend="onnxruntime"), capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "has no ONNX files (moma-export --onnx)" in bad.stderr, bad.stderr
+    onnx_export.export_bundle(path)
+    send, names, pos, vel = start_agent_0_with_observation_sender(procs, lis, path, backend="onnxruntime")
+    send(7)
+    lis.wait_for(lambda: len(lis.actions[0]) == 1, 10, "an answer from the onnxruntime backend")
+    from moma_ac.joint_state import ObservationDecoder
+    agent = bundle.load_agent(path, 0)
+    obs = ObservationDecoder(agent.spec, agent.input_obs_dim).decode(names, pos, vel)
+    np.testing.assert_allclose(lis.actions[0][0][2], agent.step(obs, np.array([0.5, 0.5], dtype=np.float32)), atol=1e-5)
+
+
 def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bundle, tmp_path):
     procs, lis = ros
     _, path = actor_and_bundle

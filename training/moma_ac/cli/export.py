@@ -51,6 +51,9 @@ def main(argv=None) -> int:
                    help="evaluate the exported weights (100 + 50 omegas x 5 episodes, 1 thread) and record those metrics, "
                         "metrics.json, front.png and per_omega.png in the bundle (default: the run's last evaluation; its "
                         "metrics.json and front.png when it used that protocol at the exported step)")
+    p.add_argument("--onnx", action="store_true",
+                   help="also write agent_<i>.onnx per agent (inputs obs [B, obs_dim], omega [B, d]; output action "
+                        "[B, act_dim]), listed in the manifest with their sha256")
     args = p.parse_args(argv)
     actor, spec, cfg, state = load_run_actor(Path(args.run))
     last = state["rows"][-1] if state.get("rows") else {}
@@ -90,6 +93,10 @@ def main(argv=None) -> int:
         write_bundle_evaluation(out, spec.task_id, spec.objectives, metrics, record,
                                 title=f"{spec.task_id} {cfg['run']['algo']} bundle, step {state['step']}")
         print(f"{'evaluated' if args.evaluate else 'recorded the run evaluation at this step'}: {summary_line(metrics)}")
+    if args.onnx:
+        from ..onnx_export import export_bundle
+        files = export_bundle(out)
+        print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']})")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
     return 0
 

@@ -55,6 +55,8 @@ class PolicyNode(Node):
                           "('' = off)")
         gains = list(p("command_gains", [1.0], "per actuated joint (or one for all): the factor from normalised "
                        "control to the controller's command, e.g. the MuJoCo gear for N.m", ))
+        self.backend = p("backend", "numpy", "per-message forward pass: numpy (AgentPolicy.step) or onnxruntime "
+                         "(the bundle's agent_<i>.onnx, written by moma-export --onnx)")
         stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
                           "observation", low=1)
         ns = graph.RELATIVE
@@ -63,6 +65,8 @@ class PolicyNode(Node):
         if self.index < 0:
             raise StartupError("parameter 'agent' (this node's agent index) is required")
         torch.set_num_threads(1)  # torch only loads the bundle here (the per-message step is numpy): no thread pool
+        if self.backend not in ("numpy", "onnxruntime"):
+            raise StartupError(f"backend must be 'numpy' or 'onnxruntime', got {self.backend!r}")
         try:
             self.policy = bundles.load_agent(path, self.index, task_id=task or None)
             d = self.policy.omega_dim
@@ -70,9 +74,13 @@ class PolicyNode(Node):
         except MomaError as e:
             raise StartupError(f"agent {self.index}: {e}") from None
         self.bundle_path = path
+        try:
+            self.step_fn = self._step_fn(path, self.policy)
+        except MomaError as e:
+            raise StartupError(f"agent {self.index}: {e}") from None
         self.stale_after_s = stale_periods * float(self.policy.manifest["control_dt"])
         self.last_observation = None  # steady time of the latest observation
-        self._set_policy(self.policy)
+        self._set_policy(self.policy, self.step_fn)
         self.counters = Counters(graph.status_name(self))
         self.last_stamp = -1
         self.sim_run = ""  # the sim process's run id of the latest observation
@@ -95,11 +103,22 @@ class PolicyNode(Node):
         self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from {path}, "
                                f"omega {self.omega.round(4).tolist()}")
 
-    def _set_policy(self, policy: bundles.AgentPolicy) -> None:
+    def _step_fn(self, path, policy: bundles.AgentPolicy):
+        """(padded clipped observation, omega) -> action, by the configured backend."""
+        if self.backend == "numpy":
+            return policy.step
+        from moma_ac.onnx_export import OnnxAgent
+        entry = policy.manifest["agents"][self.index].get("onnx")
+        if entry is None:
+            raise MomaError(f"bundle {str(path)!r} has no ONNX files (moma-export --onnx)")
+        onnx, n = OnnxAgent(f"{path}/{entry['file']}", entry["sha256"]), policy.spec.obs_dim
+        return lambda obs, omega: onnx.step(obs[:n], omega)  # the graph clips and pads by itself
+
+    def _set_policy(self, policy: bundles.AgentPolicy, step_fn) -> None:
         # one assignment swaps everything the observation callback uses: atomic between two steps. The
         # answer message is built once and refilled (publish serialises synchronously), names set once
         answer = AgentAction(name=list(policy.spec.actuated_joints))
-        self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), answer)
+        self.active = (policy, ObservationDecoder(policy.spec, policy.input_obs_dim), answer, step_fn)
         self.policy = policy
 
     def on_observation(self, msg: AgentObservation) -> None:
@@ -112,7 +131,7 @@ class PolicyNode(Node):
         if stamp < self.last_stamp and stamp != 0:
             self.counters.count("rejected_stale_observations")
             return
-        policy, decoder, out = self.active
+        policy, decoder, out, step = self.active
         try:
             obs = decoder.decode(msg.name, msg.position, msg.velocity)
         except MomaError as e:
@@ -123,7 +142,7 @@ class PolicyNode(Node):
         out.header.stamp = msg.header.stamp
         out.sim_run = msg.sim_run
         out.preference = self.omega_field
-        control = policy.step(obs, self.omega_f32)
+        control = step(obs, self.omega_f32)
         out.control = to_float64_field(control)
         self.pub.publish(out)
         if self.command_pub is not None:  # ros2_control's forward command controllers: data only, joint order
@@ -153,14 +172,15 @@ class PolicyNode(Node):
         try:
             new = bundles.load_agent(msg.data, self.index)  # load and verify fully before switching
             reason = compatible(new, self.policy)
+            new_step = self._step_fn(msg.data, new) if not reason else None
         except MomaError as e:
             reason = str(e)
         if reason:
             self.counters.count("rejected_bundles")
             self.get_logger().error(f"bundle {msg.data!r} refused: {reason}; keeping {self.bundle_path!r}")
             return
-        self._set_policy(new)
-        self.bundle_path = msg.data
+        self._set_policy(new, new_step)
+        self.step_fn, self.bundle_path = new_step, msg.data
         self.counters.count("bundle_swaps")
         self.get_logger().info(f"switched to bundle {msg.data!r}")
 
