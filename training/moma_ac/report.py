@@ -81,6 +81,8 @@ def welch_rows(runs) -> list[dict]:
         if (task, REFERENCE_ALGO) not in finals:
             continue
         for algo in sorted(a for t, a in g if t == task and a != REFERENCE_ALGO):
+            if min(len(g[(task, REFERENCE_ALGO)]), len(g[(task, algo)])) < 2:
+                continue  # a t-test needs two seeds on each side
             for k in METRICS:
                 rows.append({"comparison": "method", "task": task, "a": REFERENCE_ALGO, "b": algo, "metric": k,
                              **welch(finals[(task, REFERENCE_ALGO)][k], finals[(task, algo)][k])})
@@ -90,6 +92,8 @@ def welch_rows(runs) -> list[dict]:
     for robot, ts in robots.items():  # each method across agent counts of one robot
         for t1, t2 in itertools.combinations(sorted(ts), 2):
             for algo in sorted({a for t, a in g if t == t1} & {a for t, a in g if t == t2}):
+                if min(len(g[(t1, algo)]), len(g[(t2, algo)])) < 2:
+                    continue
                 for k in METRICS:
                     rows.append({"comparison": "agents", "task": f"{t1} vs {t2}", "a": t1, "b": t2, "algo": algo,
                                  "metric": k, **welch(finals[(t1, algo)][k], finals[(t2, algo)][k])})
