@@ -1,13 +1,6 @@
-"""`colcon test` entry point of moma_agents: its tests live in the repository's tests/, beside the fixtures and
-helpers they share with the rest of the suite; this runs them from there."""
-import subprocess
-import sys
-from pathlib import Path
-
-REPO = Path(__file__).resolve().parents[4]
-TESTS = ['tests/test_robustness.py', 'tests/test_joint_state.py']
+"""`colcon test` entry point of moma_agents (moma_common.testing says why the tests live in tests/)."""
+from moma_common.testing import run_repo_tests
 
 
 def test_moma_agents_suite():
-    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *TESTS], cwd=REPO)
-    assert result.returncode == 0
+    run_repo_tests("tests/test_robustness.py", "tests/test_joint_state.py", "tests/test_onnx.py")

@@ -1,13 +1,6 @@
-"""`colcon test` entry point of moma_sim: its tests live in the repository's tests/, beside the fixtures and
-helpers they share with the rest of the suite; this runs them from there."""
-import subprocess
-import sys
-from pathlib import Path
-
-REPO = Path(__file__).resolve().parents[4]
-TESTS = ['tests/test_ros_graph.py', 'tests/test_ros_visuals.py', 'tests/test_ros_faults.py']
+"""`colcon test` entry point of moma_sim (moma_common.testing says why the tests live in tests/)."""
+from moma_common.testing import run_repo_tests
 
 
 def test_moma_sim_suite():
-    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *TESTS], cwd=REPO)
-    assert result.returncode == 0
+    run_repo_tests("tests/test_ros_graph.py", "tests/test_ros_visuals.py", "tests/test_ros_faults.py")
