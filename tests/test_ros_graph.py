@@ -289,3 +289,57 @@ def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ro
                  "the sim zeroing agent 1's torque")
     lis.wait_for(lambda: lis.levels.get("sim/agent_1") == 2, 10, "ERROR for agent 1 in /diagnostics")
     assert lis.levels.get("sim/agent_0") == 0 and "preference_disagreements" not in lis.diag["sim/agent_0"]
+
+
+def test_the_sim_owns_the_active_bundle(ros, actor_and_bundle, second_bundle):
+    """The active bundle is a parameter of omega's owner: it follows announcements (moma-announce), an agent
+    restarted mid-run loads it (not its start-up bundle), `ros2 param set` swaps every agent, and a bad value is
+    refused with its reason."""
+    import os
+    import signal
+    import subprocess
+
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter
+    from conftest import BIN
+    procs, lis = ros
+    _, first = actor_and_bundle
+    first, second = str(first.resolve()), str(second_bundle.resolve())
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(first, i))
+    lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 20, 120, "stepping")
+    bundle_of = lambda i: lis.diag.get(f"agent_{i}_policy", {}).get("bundle")
+
+    def call(srv, name, request):
+        client = lis.node.create_client(srv, f"/moma/sim/{name}")
+        assert client.wait_for_service(timeout_sec=20)
+        for _ in range(4):  # Fast DDS may drop the response to a call made right after discovery: ask again
+            fut = client.call_async(request)
+            try:
+                lis.wait_for(lambda: fut.done(), 5, f"{name}'s answer")
+                return fut.result()
+            except AssertionError:
+                client.remove_pending_request(fut)
+        raise AssertionError(f"no answer from /moma/sim/{name}")
+
+    param = lambda: call(GetParameters, "get_parameters", GetParameters.Request(names=["policy_bundle"])).values[0].string_value
+    set_bundle = lambda v: call(SetParameters, "set_parameters", SetParameters.Request(
+        parameters=[Parameter("policy_bundle", value=v).to_parameter_msg()])).results[0]
+    announce = subprocess.run([str(BIN / "moma-announce"), second, "--expect", "3", "--wait", "20"], env=procs.env,
+                              capture_output=True, text=True, timeout=90)
+    assert announce.returncode == 0, announce.stdout + announce.stderr
+    lis.wait_for(lambda: bundle_of(0) == bundle_of(1) == second, 20, "both agents on the announced bundle")
+    lis.wait_for(lambda: param() == second, 20, "the owner's parameter following the announcement")
+    os.kill(procs.procs["agent_1"].pid, signal.SIGKILL)
+    procs.procs["agent_1"].wait(timeout=5)
+    lis.diag.pop("agent_1_policy", None)
+    procs.start("agent_1_restarted", policy_cmd(first, 1))  # its start-up bundle is the first one
+    lis.wait_for(lambda: bundle_of(1) == second, 30, "the restarted agent on the current bundle")
+    assert set_bundle(first).successful
+    lis.wait_for(lambda: bundle_of(0) == bundle_of(1) == first, 20, "both agents swapped by ros2 param set")
+    relative, missing = set_bundle("bundles/x"), set_bundle("/nonexistent")
+    assert not relative.successful and "absolute path" in relative.reason
+    assert not missing.successful and "/nonexistent" in missing.reason
+    assert param() == first
+    lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_bundles") == "2", 10, "both refusals counted")

@@ -169,6 +169,8 @@ class PolicyNode(Node):
         self.get_logger().info(f"preference now {self.omega.round(4).tolist()}")
 
     def on_bundle(self, msg: String) -> None:
+        if msg.data == self.bundle_path:  # the bundle it runs, announced again (the sim keeps it latched)
+            return
         try:
             new = bundles.load_agent(msg.data, self.index)  # load and verify fully before switching
             reason = compatible(new, self.policy)

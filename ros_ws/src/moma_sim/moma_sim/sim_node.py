@@ -40,7 +40,7 @@ from visualization_msgs.msg import MarkerArray
 from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
 from std_srvs.srv import SetBool, Trigger
 
-from moma_ac import scene, testbed
+from moma_ac import bundle as bundles, scene, testbed
 from moma_ac.errors import MomaError
 from moma_ac.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
 from moma_ac.preferences import validate
@@ -129,12 +129,26 @@ class SimNode(Node):
         self.done = Future()
         self.paused, self.episode, self.total_steps = False, 0, 0
         d = self.spec.n_objectives
+        # the active bundle: its path, set by `ros2 param set` (verified here, then announced) or followed from
+        # announcements on policy_bundle (moma-announce, the trainer node); the sim republishes it latched, so an
+        # agent restarted mid-run loads the current bundle, not its start-up one
+        self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
+        self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle_announced, graph.LATCHED)
+        declare(self, "policy_bundle", "", "path of the active policy bundle ('' = each agent's start-up bundle); "
+                "setting it verifies every agent's file and hot-swaps all agents", read_only=False)
         declare(self, "preference", [1.0 / d] * d, f"omega: {d} values (objectives {', '.join(self.spec.objectives)}),"
                 " finite, >= 0, sum > 0; normalised to sum 1 and sent to every agent on active_preference",
                 read_only=False)
+        self.announced_bundle = ""
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.apply_parameters)
         self.apply_preference(self.get_parameter("preference").value)
+        if self.get_parameter("policy_bundle").value:  # given at start-up: checked and announced like a later set
+            initial = self.get_parameter("policy_bundle")
+            reason = self.check_parameters([initial]).reason
+            if reason:
+                raise StartupError(reason)
+            self.apply_parameters([initial])
         self.answered_once = [False] * n
         self.last_keys = [None] * n  # the omega (preference_key) of each agent's latest valid action
         self.actions = np.zeros((n, self.spec.act_dim))
@@ -339,6 +353,13 @@ class SimNode(Node):
         for prm in params:
             if prm.name == "use_sim_time" and prm.value:
                 return SetParametersResult(successful=False, reason="the sim is the source of /clock: no use_sim_time")
+            if prm.name == "policy_bundle" and prm.value:
+                reason = "" if prm.value.startswith("/") else \
+                    f"policy_bundle {prm.value!r}: give an absolute path (every agent resolves it on its own host)"
+                reason = reason or self.check_bundle(prm.value)
+                if reason:
+                    self.sim_counters.count("rejected_bundles")
+                    return SetParametersResult(successful=False, reason=reason)
             if prm.name == "preference":
                 try:
                     validate(prm.value, self.spec.n_objectives)
@@ -351,6 +372,32 @@ class SimNode(Node):
         for prm in params:
             if prm.name == "preference":
                 self.apply_preference(prm.value)
+            elif prm.name == "policy_bundle" and prm.value and prm.value != self.announced_bundle:
+                self.announced_bundle = prm.value
+                self.bundle_pub.publish(String(data=prm.value))
+                self.get_logger().info(f"policy bundle now {prm.value!r}")
+
+    def check_bundle(self, path: str) -> str:
+        """Why `path` cannot be this task's active bundle ('' if it can): every agent's file verified."""
+        try:
+            for i in range(self.spec.n_agents):
+                bundles.load_agent(path, i, task_id=self.task)
+        except MomaError as e:
+            return f"bundle {path!r}: {e}"
+        return ""
+
+    def on_bundle_announced(self, msg: String) -> None:
+        """An announcement by another node: the parameter follows it (the agents verify it themselves)."""
+        if not msg.data or msg.data == self.get_parameter("policy_bundle").value:
+            return  # its own announcement, or nothing new
+        previous, self.announced_bundle = self.announced_bundle, msg.data  # apply_parameters: do not re-announce
+        result = self.set_parameters([Parameter("policy_bundle", Parameter.Type.STRING, msg.data)])[0]
+        if result.successful:
+            self.bundle_pub.publish(String(data=msg.data))  # kept latched here, for agents that join later
+        else:
+            self.announced_bundle = previous
+            self.get_logger().warn(f"{result.reason}; the policy_bundle parameter keeps "
+                                   f"{self.get_parameter('policy_bundle').value!r}")
 
     def apply_preference(self, values) -> None:
         """Publish the validated omega latched for the agents; remember the omega their answers must carry."""
