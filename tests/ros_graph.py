@@ -136,13 +136,22 @@ class Listener:
             if not self.cond.wait_for(predicate, timeout=timeout):
                 raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
+    def _matched(self, pub, what: str, timeout: float = 30.0):
+        """Wait (bounded) until `pub` has a subscriber: the owner's `preference` subscription is volatile, so a
+        message published before discovery matched it is lost (moma-pref waits the same way: --expect)."""
+        with self.cond:
+            if not self.cond.wait_for(lambda: pub.get_subscription_count() > 0, timeout=timeout):
+                raise AssertionError(f"timed out after {timeout}s waiting for a subscriber of {what}")
+
     def publish_preference(self, values):
+        self._matched(self.pref_pub, "preference")
         self.pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
 
     def publish_active_preference(self, values):
         self.active_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
 
     def publish_volatile_preference(self, values):
+        self._matched(self.volatile_pref_pub, "preference (volatile)")
         self.volatile_pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
 
     def publish_bundle(self, path):

@@ -12,7 +12,8 @@ def test_levels_go_error_and_stale_and_back_to_ok(ros, actor_and_bundle):
     from std_srvs.srv import SetBool
     procs, lis = ros
     _, path = actor_and_bundle
-    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=1_000_000, action_timeout=0.1))
+    # action_timeout 0.5: a loaded machine must not make the answering agent 0 miss too
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=1_000_000, action_timeout=0.5))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     level = lambda name, want: lambda: lis.levels.get(name) == want

@@ -43,6 +43,9 @@ def test_nodes_start_from_colcon_install_and_python_m(ros, actor_and_bundle):
     exe = REPO / "ros_ws/install/moma_sim/lib/moma_sim/sim_node"
     assert exe.is_file(), "colcon build of ros_ws did not install sim_node"
     procs.start("sim", [str(exe), *sim_cmd(episodes=1, max_episode_steps=30)[3:]])
+    # a 30-step episode ends within a second of the agents' start: the listener must have the sim's episode
+    # topic first, or the one summary can go before it matched (the sim waits 2 s for matched readers only)
+    lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
     policy_exe = REPO / "ros_ws/install/moma_agents/lib/moma_agents/policy_node"
     procs.start("agent_0", [str(policy_exe), *policy_cmd(path, 0)[3:]])
     procs.start("agent_1", policy_cmd(path, 1))  # python -m
