@@ -104,10 +104,14 @@ def main(args=None) -> int:
         check_parameters(node)
         node.trainer.train()
         node.stopped.set()
-        node.report()  # the final state, even for a run shorter than one report period
         # transient_local lives only as long as its writer: stay a moment so that nodes still being
-        # discovered get the final bundle, then make sure every matched one acknowledged it
-        time.sleep(node.linger_s)
+        # discovered get the final bundle, then make sure every matched one acknowledged it; meanwhile the
+        # final status is repeated (/diagnostics is volatile: a monitor matched late still gets it)
+        deadline = time.monotonic() + node.linger_s
+        node.report()
+        while time.monotonic() < deadline:
+            time.sleep(min(0.5, max(0.0, deadline - time.monotonic())))
+            node.report()
         node.bundle_pub.wait_for_all_acked(Duration(seconds=5.0))
         return 0
     except (StartupError, ParameterException) as e:
