@@ -237,37 +237,36 @@ def plot_curves(runs, out: Path) -> list[Path]:
     return paths
 
 
+def _front_figure(plt, title: str, point_sets, ms: int, fontsize: int, path: Path) -> Path:
+    """One figure: the Pareto front of each (points, label(n_points)) pair, sorted along objective 1."""
+    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
+    for pts, label in point_sets:
+        front = metrics.pareto_front(pts)
+        front = front[np.argsort(front[:, 0])]
+        ax.plot(front[:, 0], front[:, 1], "o-", ms=ms, label=label(len(front)))
+    ax.set_xlabel("objective 1")
+    ax.set_ylabel("objective 2")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=fontsize)
+    return save(fig, path)
+
+
 def plot_fronts(runs, out: Path) -> list[Path]:
     """Per task: each method's front of all seeds together; per method: every seed's own final front."""
     plt = pyplot()
     paths = []
     for task in sorted({r["task"] for r in runs}):
-        fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
         algos = sorted({r["algo"] for r in runs if r["task"] == task})
+        overall = [(np.array([p for r in runs if r["task"] == task and r["algo"] == algo for p in r["rows"][-1]["front"]]),
+                    lambda n, algo=algo: f"{algo} ({n} points, all seeds)") for algo in algos]
+        paths.append(_front_figure(plt, f"{task}: final Pareto fronts", overall, 4, 8, out / f"fronts_{task}.png"))
         for algo in algos:
-            pts = np.array([p for r in runs if r["task"] == task and r["algo"] == algo for p in r["rows"][-1]["front"]])
-            front = metrics.pareto_front(pts)
-            front = front[np.argsort(front[:, 0])]
-            ax.plot(front[:, 0], front[:, 1], "o-", ms=4, label=f"{algo} ({len(front)} points, all seeds)")
-        ax.set_xlabel("objective 1")
-        ax.set_ylabel("objective 2")
-        ax.set_title(f"{task}: final Pareto fronts")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-        paths.append(save(fig, out / f"fronts_{task}.png"))
-        for algo in algos:
-            fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
-            for r in sorted((r for r in runs if r["task"] == task and r["algo"] == algo), key=lambda r: r["seed"]):
-                front = metrics.pareto_front(np.array(r["rows"][-1]["front"]))
-                front = front[np.argsort(front[:, 0])]
-                ax.plot(front[:, 0], front[:, 1], "o-", ms=3, label=f"seed {r['seed']} ({len(front)} points, "
-                        f"step {r['rows'][-1]['step']})")
-            ax.set_xlabel("objective 1")
-            ax.set_ylabel("objective 2")
-            ax.set_title(f"{task}, {algo}: final front of every seed")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
-            paths.append(save(fig, out / f"fronts_{task}_{algo}.png"))
+            seeds = [(np.array(r["rows"][-1]["front"]),
+                      lambda n, r=r: f"seed {r['seed']} ({n} points, step {r['rows'][-1]['step']})")
+                     for r in sorted((r for r in runs if r["task"] == task and r["algo"] == algo), key=lambda r: r["seed"])]
+            paths.append(_front_figure(plt, f"{task}, {algo}: final front of every seed", seeds, 3, 7,
+                                       out / f"fronts_{task}_{algo}.png"))
     return paths
 
 
