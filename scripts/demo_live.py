@@ -7,11 +7,13 @@ import os
 import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float32MultiArray, String
+from std_srvs.srv import SetBool
 
 from moma_ac import bundle as bundles
 from moma_ac.plotting import plot_front
@@ -27,7 +29,7 @@ if mcap:  # started first, so it subscribes before the first step
     recorder = subprocess.Popen([sys.executable, "-m", "moma_bringup.record", "--out", mcap], env=env)
 stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", manifest["task_id"],
                           "--bundle", path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
-                          "--preference", *map(str, omegas[0])], env=env, stdout=subprocess.DEVNULL)
+                          "--preference", *map(str, omegas[0]), "--paused"], env=env, stdout=subprocess.DEVNULL)
 rclpy.init()
 node = rclpy.create_node("moma_demo")
 pref = node.create_publisher(Float32MultiArray, graph.preference_topic("/moma"), graph.LATCHED)
@@ -35,7 +37,27 @@ inbox, live, labels = [], [], []
 node.create_subscription(String, graph.topic("/moma", "episode"), lambda m: inbox.append(json.loads(m.data)), graph.EPISODES)
 ex = SingleThreadedExecutor()
 ex.add_node(node)
+
+
+def unpause_once_connected(timeout: float = 60.0) -> None:
+    """The stack starts paused: step only once this node hears the sim's episodes and the sim hears this
+    node's omega (else a fast machine runs episode 0 before discovery, and the switch lands too late)."""
+    client = node.create_client(SetBool, graph.topic("/moma", "sim/pause"))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and stack.poll() is None:
+        ex.spin_once(timeout_sec=0.1)
+        if node.count_publishers(graph.topic("/moma", "episode")) < 1 or pref.get_subscription_count() < 1 \
+                or not client.service_is_ready():
+            continue
+        answer = client.call_async(SetBool.Request(data=False))
+        ex.spin_until_future_complete(answer, timeout_sec=2.0)  # a response right after discovery can be lost: ask again
+        if answer.done() and answer.result().success:
+            return
+    raise SystemExit(f"demo: the stack did not come up within {timeout:g} s (stack exit code {stack.poll()})")
+
+
 try:
+    unpause_once_connected()
     while len(live) < per_omega * len(omegas) and (stack.poll() is None or inbox):
         ex.spin_once(timeout_sec=0.1)
         while inbox:

@@ -136,6 +136,21 @@ class Listener:
             if not self.cond.wait_for(predicate, timeout=timeout):
                 raise AssertionError(f"timed out after {timeout}s waiting for {what}")
 
+    def call(self, srv_type, service: str, request, attempts: int = 4):
+        """A service call, asked again when no answer comes: Fast DDS drops a response whose reader it has not
+        matched yet ("failed to send response (timeout)"), which happens to calls made right after discovery.
+        Only for idempotent requests (get, describe, set to a value, pause)."""
+        client = self.node.create_client(srv_type, service)
+        assert client.wait_for_service(timeout_sec=20), f"no service {service}"
+        for _ in range(attempts):
+            fut = client.call_async(request)
+            try:
+                self.wait_for(lambda: fut.done(), 5, f"{service}'s answer")
+                return fut.result()
+            except AssertionError:
+                client.remove_pending_request(fut)
+        raise AssertionError(f"no answer from {service} after {attempts} calls")
+
     def _matched(self, pub, what: str, timeout: float = 30.0):
         """Wait (bounded) until `pub` has a subscriber: the owner's `preference` subscription is volatile, so a
         message published before discovery matched it is lost (moma-pref waits the same way: --expect)."""

@@ -106,13 +106,16 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
 def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
     procs, lis = ros
     _, path = actor_and_bundle
+    # the sim first: it steps only once both agents answer, and a 50-step episode is over (and the sim gone)
+    # sooner than the listener's discovery of a sim started after the agents
+    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=50))
+    lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
     for i in range(2):  # a bundle copy holding only the manifest and this agent's weights
         own = tmp_path / f"only_{i}"
         own.mkdir()
         shutil.copy(path / "manifest.json", own)
         shutil.copy(path / f"agent_{i}.safetensors", own)
         procs.start(f"agent_{i}", policy_cmd(own, i))
-    procs.start("sim", sim_cmd(episodes=1, max_episode_steps=50))
     lis.wait_for(lambda: len(lis.episodes) == 1, 60, "one episode")
     node = lis.node
     for i in range(2):
@@ -188,25 +191,48 @@ def test_reset_and_pause_services(ros, actor_and_bundle):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: len(lis.actions[0]) > 20, 60, "stepping")
     reset = lis.node.create_client(Trigger, "/moma/sim/reset")
-    pause = lis.node.create_client(SetBool, "/moma/sim/pause")
-    assert reset.wait_for_service(timeout_sec=20) and pause.wait_for_service(timeout_sec=20)
-
-    def call(client, req):
-        fut = client.call_async(req)
-        lis.wait_for(lambda: fut.done(), 20, "a service answer")
-        return fut.result()
-
-    assert call(reset, Trigger.Request()).success
+    assert reset.wait_for_service(timeout_sec=20)
+    answer = reset.call_async(Trigger.Request())  # not idempotent: asked once
+    lis.wait_for(lambda: answer.done(), 20, "the reset answer")
+    assert answer.result().success
     lis.wait_for(lambda: any(e.get("reason") == "reset service" for e in lis.episodes), 20, "the reset episode summary")
-    assert call(pause, SetBool.Request(data=True)).message == "paused"
+    pause = lambda data: lis.call(SetBool, "/moma/sim/pause", SetBool.Request(data=data)).message
+    assert pause(True) == "paused"
     lis.wait_for(lambda: lis.diag.get("sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
     steps, n = lis.diag["sim"]["steps"], len(lis.actions[0])
     seen = len(lis.episodes)
     lis.diag.pop("sim")  # wait for a fresh diagnostics message taken while paused
     lis.wait_for(lambda: "sim" in lis.diag, 10, "diagnostics while paused")
     assert lis.diag["sim"]["steps"] == steps and len(lis.actions[0]) == n and len(lis.episodes) == seen
-    assert call(pause, SetBool.Request(data=False)).message == "running"
+    assert pause(False) == "running"
     lis.wait_for(lambda: len(lis.actions[0]) > n + 20, 20, "stepping again after resume")
+
+
+def test_the_sim_starts_paused_and_the_parameter_unpauses_it(ros, actor_and_bundle):
+    """`-p paused:=true` (moma-stack up --paused): agents answer the first observation but nothing steps;
+    `ros2 param set /moma/sim paused false` (SetParameters) starts it, and the ~/pause service shows in the parameter."""
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    from rclpy.parameter import Parameter
+    from std_srvs.srv import SetBool
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000, paused=True))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("last_stamp_ns") == "0" for i in range(2)),
+                 60, "both agents' answers to the first observation")
+    for _ in range(2):  # two diagnostics messages taken after both answered: still no step
+        lis.diag.pop("sim", None)
+        lis.wait_for(lambda: lis.diag.get("sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
+        assert lis.diag["sim"]["steps"] == "0"
+    paused = lambda: lis.call(GetParameters, "/moma/sim/get_parameters",
+                              GetParameters.Request(names=["paused"])).values[0].bool_value
+    assert paused()
+    result = lis.call(SetParameters, "/moma/sim/set_parameters", SetParameters.Request(
+        parameters=[Parameter("paused", value=False).to_parameter_msg()])).results[0]
+    assert result.successful
+    lis.wait_for(lambda: len({a[0] for a in lis.actions[0]}) > 20, 30, "stepping after the parameter set")
+    assert lis.call(SetBool, "/moma/sim/pause", SetBool.Request(data=True)).message == "paused" and paused()
 
 
 def test_trainer_node_exports_and_agents_hot_swap(ros, actor_and_bundle, tmp_path):
@@ -314,18 +340,7 @@ def test_the_sim_owns_the_active_bundle(ros, actor_and_bundle, second_bundle):
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 20, 120, "stepping")
     bundle_of = lambda i: lis.diag.get(f"agent_{i}_policy", {}).get("bundle")
 
-    def call(srv, name, request):
-        client = lis.node.create_client(srv, f"/moma/sim/{name}")
-        assert client.wait_for_service(timeout_sec=20)
-        for _ in range(4):  # Fast DDS may drop the response to a call made right after discovery: ask again
-            fut = client.call_async(request)
-            try:
-                lis.wait_for(lambda: fut.done(), 5, f"{name}'s answer")
-                return fut.result()
-            except AssertionError:
-                client.remove_pending_request(fut)
-        raise AssertionError(f"no answer from /moma/sim/{name}")
-
+    call = lambda srv, name, request: lis.call(srv, f"/moma/sim/{name}", request)
     param = lambda: call(GetParameters, "get_parameters", GetParameters.Request(names=["policy_bundle"])).values[0].string_value
     set_bundle = lambda v: call(SetParameters, "set_parameters", SetParameters.Request(
         parameters=[Parameter("policy_bundle", value=v).to_parameter_msg()])).results[0]

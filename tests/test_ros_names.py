@@ -62,21 +62,6 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
             li.close()
 
 
-def _call(lis, client, request, attempts: int = 4):
-    """A service call, asked again when no answer comes: Fast DDS drops a response whose reader it has not
-    matched yet ("failed to send response (timeout)"), which happens to calls made right after discovery.
-    The calls here are idempotent (get, describe, a refused set)."""
-    assert client.wait_for_service(timeout_sec=20)
-    for attempt in range(attempts):
-        fut = client.call_async(request)
-        try:
-            lis.wait_for(lambda: fut.done(), 5, "the service's answer")
-            return fut.result()
-        except AssertionError:
-            client.remove_pending_request(fut)
-    raise AssertionError(f"no answer from {client.service_name} after {attempts} calls")
-
-
 @pytest.mark.parametrize("node, name, value", [("/moma/sim", "task", "Hopper-3x1"), ("/moma/sim", "mode", "realtime"),
                                                ("/moma/sim", "action_timeout", 2.0),
                                                ("/moma/agent_0_policy", "bundle", "/elsewhere")])
@@ -90,16 +75,14 @@ def test_parameters_that_cannot_change_at_runtime_refuse_the_change(ros, actor_a
     procs.start("sim", sim_cmd(max_episode_steps=100000))
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
-    desc = _call(lis, lis.node.create_client(DescribeParameters, f"{node}/describe_parameters"),
-                 DescribeParameters.Request(names=[name])).descriptors[0]
+    desc = lis.call(DescribeParameters, f"{node}/describe_parameters",
+                    DescribeParameters.Request(names=[name])).descriptors[0]
     assert desc.read_only and len(desc.description) > 10
-    before = _call(lis, lis.node.create_client(GetParameters, f"{node}/get_parameters"),
-                   GetParameters.Request(names=[name])).values[0]
-    result = _call(lis, lis.node.create_client(SetParameters, f"{node}/set_parameters"),
-                   SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])).results[0]
+    before = lis.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[name])).values[0]
+    result = lis.call(SetParameters, f"{node}/set_parameters",
+                      SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])).results[0]
     assert not result.successful and "read-only" in result.reason
-    after = _call(lis, lis.node.create_client(GetParameters, f"{node}/get_parameters"),
-                  GetParameters.Request(names=[name])).values[0]
+    after = lis.call(GetParameters, f"{node}/get_parameters", GetParameters.Request(names=[name])).values[0]
     assert after == before
 
 

@@ -27,7 +27,9 @@ def ros_args(params: dict, node_name: str | None = None, namespace: str | None =
     if namespace:
         out += ["-r", f"__ns:={namespace}"]
     for k, v in params.items():
-        if isinstance(v, (list, tuple)):
+        if isinstance(v, bool):
+            v = str(v).lower()
+        elif isinstance(v, (list, tuple)):
             v = "[" + ",".join(str(float(x)) for x in v) + "]"
         out += ["-p", f"{k}:={v}"]
     return out
@@ -38,6 +40,8 @@ def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
     sim = {"task": args.task, "seed": args.seed, "mode": args.mode, "action_timeout": args.action_timeout,
            "episodes": args.episodes, "realtime_factor": args.realtime_factor,
            "max_episode_steps": args.max_episode_steps}
+    if args.paused:
+        sim["paused"] = True
     if args.preference:  # the sim owns omega; the agents start with it too, so their first answers carry it
         sim["preference"] = args.preference
     cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace)])]
@@ -136,6 +140,8 @@ def main(argv=None) -> int:
     u.add_argument("--max-episode-steps", type=int, default=d["max_episode_steps"])
     u.add_argument("--namespace", default=defaults.NAMESPACE)
     u.add_argument("--preference", type=float, nargs="+", help="initial omega of every agent")
+    u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
+                   "unpause: the /<ns>/sim/pause service or `ros2 param set /<ns>/sim paused false`)")
     args = p.parse_args(argv)
     try:
         return up(args)

@@ -127,7 +127,11 @@ class SimNode(Node):
         self.counters = [Counters(graph.status_name(self, f"agent_{i}")) for i in range(n)]
         self.sim_counters = Counters(graph.status_name(self))
         self.done = Future()
-        self.paused, self.episode, self.total_steps = False, 0, 0
+        self.episode, self.total_steps = 0, 0
+        # start paused (`-p paused:=true`) to attach monitors or recorders before the first step; the ~/pause
+        # service and `ros2 param set /moma/sim paused false` both change it
+        self.paused = declare(self, "paused", False, "true: the sim does not step (answers wait for the "
+                              "unpause); the ~/pause service sets it too", read_only=False)
         d = self.spec.n_objectives
         # the active bundle: its path, set by `ros2 param set` (verified here, then announced) or followed from
         # announcements on policy_bundle (moma-announce, the trainer node); the sim republishes it latched, so an
@@ -327,14 +331,14 @@ class SimNode(Node):
         self.step(actions)
 
     def lockstep_tick(self) -> None:
-        if self.paused or not self.answers or all(a is not None for a in self.answers):
+        if not self.answers or all(a is not None for a in self.answers):
             return
         waited = time.monotonic() - self.published_at
         if not all(self.answered_once):
-            if waited > RESEND_S:  # start-up: agents still joining; nothing is stepped without them
+            if waited > RESEND_S:  # start-up (paused or not): agents still joining; nothing is stepped without them
                 self.publish_observations(resend=True)
             return
-        if waited > self.action_timeout:
+        if not self.paused and waited > self.action_timeout:
             self.try_step_lockstep(timed_out=True)
 
     def realtime_tick(self) -> None:
@@ -372,6 +376,8 @@ class SimNode(Node):
         for prm in params:
             if prm.name == "preference":
                 self.apply_preference(prm.value)
+            elif prm.name == "paused":
+                self.apply_pause(bool(prm.value))
             elif prm.name == "policy_bundle" and prm.value and prm.value != self.announced_bundle:
                 self.announced_bundle = prm.value
                 self.bundle_pub.publish(String(data=prm.value))
@@ -420,14 +426,18 @@ class SimNode(Node):
         return response
 
     def on_pause(self, request, response):
-        self.paused = bool(request.data)
-        if not self.paused and self.mode == "lockstep":
+        self.set_parameters([Parameter("paused", Parameter.Type.BOOL, bool(request.data))])  # -> apply_pause
+        response.success, response.message = True, "paused" if self.paused else "running"
+        return response
+
+    def apply_pause(self, paused: bool) -> None:
+        was, self.paused = self.paused, paused
+        if was and not paused and self.mode == "lockstep":
             if all(a is not None for a in self.answers):
                 self.try_step_lockstep(timed_out=False)  # the answers that came in while paused
             else:
                 self.publish_observations(resend=True)
-        response.success, response.message = True, "paused" if self.paused else "running"
-        return response
+        self.get_logger().info("paused" if paused else "running")
 
     def publish_diagnostics(self) -> None:
         """Levels from the last WINDOW_S seconds: ERROR for an agent acting with another omega or missing
