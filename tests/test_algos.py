@@ -187,7 +187,9 @@ def test_update_trains_on_relabelled_preferences():
     b = random_batch(3, 5, 2, 2, B=16)
     seen = []
     algo = small(preference_relabel=1.0)
-    algo.critic_loss = lambda batch: seen.append(batch["w"]) or torch.zeros((), requires_grad=True)
+    # (Q [C, B, d], loss) of the batch the update trains on
+    algo.critic_values_and_loss = lambda batch: seen.append(batch["w"]) or (torch.zeros(2, 16, 2),
+                                                                             torch.zeros((), requires_grad=True))
     algo.update(b)
     assert not torch.equal(seen[0], b["w"]) and torch.allclose(seen[0].sum(1), torch.ones(16))
 

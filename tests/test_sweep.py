@@ -118,7 +118,8 @@ def test_sweep_accepts_every_moma_train_option():
 def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
     out = tmp_path / "sweep"
     opts = ["--preference-relabel", "0.5", "--preference-alpha", "2", "4", "--objective-norm", "reward-std",
-            "--actor-partner-actions", "policy", "--update-precision", "bfloat16", "--utility-weights", "4"]
+            "--actor-partner-actions", "policy", "--update-precision", "bfloat16", "--utility-weights", "4",
+            "--tensorboard", tmp_path / "tb"]
     res = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--seeds", "1", "--steps", "120",
                   "--eval-every-episodes", "5", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
                   "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "1", "--no-progress",
@@ -126,6 +127,9 @@ def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     cfg = json.loads((out / "HalfCheetah-2x3" / "shipped" / "seed_0" / "config.json").read_text())
     assert cfg["run"]["algo"] == "moma-td3" and cfg["run"]["utility_weights"] == 4 and cfg["run"]["threads"] == 1
+    # one TensorBoard dir per run, named like its run directory
+    assert cfg["run"]["tensorboard"] == str(tmp_path / "tb" / "HalfCheetah-2x3" / "shipped" / "seed_0")
+    assert len(list((tmp_path / "tb" / "HalfCheetah-2x3" / "shipped" / "seed_0").glob("events.out.tfevents.*"))) == 1
     a = cfg["algo_config"]
     assert (a["preference_relabel"], a["preference_alpha"], a["objective_norm"], a["actor_partner_actions"],
             a["update_precision"], a["hidden"]) == (0.5, [2, 4], "reward-std", "policy", "bfloat16", [16])

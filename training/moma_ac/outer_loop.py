@@ -18,6 +18,7 @@ from .io import atomic_write_json, ensure_writable_dir
 from .errors import MomaError
 from .preferences import equally_spaced
 from .testbed import check_task_id
+from .tracking import tracker_for
 from .training import RunConfig, Trainer, write_metrics
 
 
@@ -43,12 +44,15 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
     grid = equally_spaced(grid_size, d)
     u_weights = equally_spaced(run.utility_weights, d)
     algo_config = algo_config or make_config("moma-td3")
-    atomic_write_json(out / "config.json", {"run": dataclasses.asdict(run), "algo_config": algo_config.to_dict(),
-                                            "grid": grid.tolist()})
+    config = {"run": dataclasses.asdict(run), "algo_config": algo_config.to_dict(), "grid": grid.tolist()}
+    atomic_write_json(out / "config.json", config)
+    # the outer loop's coverage set after each member (eval/*) in DIR, each member's training in DIR/omega_k
+    tracker = tracker_for(run, check_task_id(run.task).objectives, config)
     points, rows, spent = [], [], 0
     for k, (w, steps) in enumerate(zip(grid, budgets(run.steps, grid_size))):
         sub = dataclasses.replace(run, algo="moma-td3", steps=steps, out=str(Path(run.out) / f"omega_{k}"),
-                                  seed=run.seed * 1000 + k, eval_every_episodes=10 ** 9)
+                                  seed=run.seed * 1000 + k, eval_every_episodes=10 ** 9,
+                                  tensorboard=str(Path(run.tensorboard) / f"omega_{k}") if run.tensorboard else "")
         member_done = (Path(sub.out) / "checkpoint").exists()
         trainer = Trainer(sub, algo_config, resume=resume and member_done, progress=progress, fixed_omega=w)
         row = trainer.train()
@@ -60,4 +64,8 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
                      "front": front.tolist(), "returns": points.copy(), "grid": grid[: k + 1].tolist(),
                      "utility_weights": u_weights.tolist(), "utility_returns": u_returns.tolist()})
         write_metrics(out, rows)
+        if tracker:
+            tracker.evaluation(rows[-1])
+    if tracker:
+        tracker.close()
     return rows[-1]

@@ -26,6 +26,12 @@ def save(fig, path: str | Path) -> Path:
 def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | Path, title: str = "",
                live: np.ndarray | None = None, live_labels: list[str] | None = None) -> Path:
     """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes."""
+    return save(front_figure(returns, front, objectives, title, live, live_labels), path)
+
+
+def front_figure(returns: np.ndarray, front: np.ndarray, objectives, title: str = "",
+                 live: np.ndarray | None = None, live_labels: list[str] | None = None):
+    """The figure `plot_front` saves (TensorBoard and W&B log it as it is)."""
     plt = pyplot()
     returns, front = np.asarray(returns), np.asarray(front)
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
@@ -43,7 +49,8 @@ def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | P
     ax.set_title(title + ("" if len(objectives) == 2 else f" (first 2 of {len(objectives)} objectives)"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return save(fig, path)
+    fig.tight_layout()
+    return fig
 
 
 def plot_per_omega(weights: np.ndarray, returns: np.ndarray, objectives, path: str | Path, title: str = "") -> Path:

@@ -41,8 +41,10 @@ def run_job(job: Job) -> dict:
     done = Path(job.out) / "done.json"
     if done.is_file():
         return json.loads(done.read_text())
-    run = RunConfig(task=job.task, algo=job.algo, steps=job.steps, seed=job.seed, out=job.out,
-                    **{"threads": 1, **job.run_options})  # one CPU per Ray task unless told otherwise
+    options = {"threads": 1, **job.run_options}  # one CPU per Ray task unless told otherwise
+    if options.get("tensorboard"):  # one event-file dir per run, named like its run directory
+        options["tensorboard"] = str(job_dir(options["tensorboard"], job.task, job.method or job.algo, job.seed))
+    run = RunConfig(task=job.task, algo=job.algo, steps=job.steps, seed=job.seed, out=job.out, **options)
     torch.set_num_threads(run.threads)
     algo_name = "moma-td3" if job.algo == OUTER_LOOP else job.algo
     config = make_config(algo_name, **job.algo_options)

@@ -23,6 +23,7 @@ from .errors import MomaError
 from .evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
 from .io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from .preferences import sample_simplex
+from .tracking import tracker_for
 
 METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
 
@@ -53,6 +54,10 @@ class RunConfig:
     """torch intra-op threads (0 = torch default)"""
     max_episode_steps: int = 1000
     """episode cap (the paper's 1000)"""
+    tensorboard: str = ""
+    """TensorBoard event-file dir ('' = none): eval metrics and front, losses, mean Q, env steps/s"""
+    wandb: bool = False
+    """also log to a Weights & Biases run in --out (offline unless WANDB_MODE is set: no network needed)"""
 
     def __post_init__(self):
         testbed.check_task_id(self.task)
@@ -116,10 +121,14 @@ class Trainer:
                                    s.n_objectives)
         self.pool = EnvPool(run.task, run.max_episode_steps)
         self.state = {"step": 0, "episode": 0, "rows": [], "last_ckpt_step": 0, "wall_s": 0.0}
-        if resume and self.ckpt_dir.exists():
+        resumed = resume and self.ckpt_dir.exists()
+        if resumed:
             self._resume()
         else:
             atomic_write_json(self.dir / "config.json", self.describe())
+        # resumed: TensorBoard drops what was logged after the checkpoint (metrics.csv drops it too)
+        self.tracker = tracker_for(run, learner_spec.objectives, self.describe(),
+                                   purge_after=self.state["step"] if resumed else None)
 
     def describe(self) -> dict:
         return {"run": dataclasses.asdict(self.run), "algo_config": self.algo_config.to_dict(),
@@ -160,6 +169,8 @@ class Trainer:
                "wall_s": round(self.state["wall_s"], 1), **evaluation_record(cs)}
         self.state["rows"].append(row)
         write_metrics(self.dir, self.state["rows"])
+        if self.tracker:
+            self.tracker.evaluation(row)
         if self.on_eval:
             self.on_eval(row)
         return row
@@ -188,7 +199,9 @@ class Trainer:
             obs = next_obs
             st["step"] += 1
             if st["step"] >= cfg.learning_starts and self.buffer.size >= cfg.batch_size:
-                self.algo.update(self.buffer.sample(cfg.batch_size, self.rng))
+                stats = self.algo.update(self.buffer.sample(cfg.batch_size, self.rng))
+                if self.tracker:
+                    self.tracker.update(st["step"], stats)
             if term or trunc or st["step"] >= self.run.steps:
                 break
         st["episode"] += 1
@@ -212,6 +225,8 @@ class Trainer:
                 if st["rows"]:
                     post.update(eum=f"{st['rows'][-1]['eum']:.0f}", hv=f"{st['rows'][-1]['hv']:.3g}")
                 bar.set_postfix(post, refresh=False)
+                if self.tracker:
+                    self.tracker.speed(st["step"], st["step"] / max(st["wall_s"], 1e-9))
                 done = st["step"] >= run.steps
                 if st["episode"] % run.eval_every_episodes == 0 or done:
                     self.evaluate()
@@ -220,4 +235,6 @@ class Trainer:
                     self.save_checkpoint()
         finally:
             bar.close()
+            if self.tracker:
+                self.tracker.close()
         return st["rows"][-1] if st["rows"] else None

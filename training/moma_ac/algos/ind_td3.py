@@ -64,7 +64,7 @@ class INDMOTD3:
                 "actions": b["actions"][:, i:i + 1, :a], "reward": b["reward"], "terminated": b["terminated"],
                 "w": b["w"]}
 
-    def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+    def update(self, b: dict[str, torch.Tensor]) -> dict:
         out = {}
         for i, learner in enumerate(self.learners):
             out.update({f"agent{i}/{k}": v for k, v in learner.update(self.local_batch(b, i)).items()})

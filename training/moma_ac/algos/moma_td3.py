@@ -173,13 +173,17 @@ class MOMATD3:
 
     def critic_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """Sum over critics and objectives of squared TD error, mean over the batch."""
+        return self.critic_values_and_loss(b)[1]
+
+    def critic_values_and_loss(self, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(Q [C, B, d], critic_loss): the values are what `update` reports as q_mean."""
         y = self.td_target(b)
         q = self.critics(VectorCritics.inputs(b["obs"], b["actions"], b["w"]))  # [C, B, d]
         sq = (q - y.unsqueeze(0)) ** 2
         weights = objective_weights(b["reward"], self.cfg.objective_norm)
         if weights is not None:
             sq = sq * weights
-        return sq.sum(-1).mean(1).sum()
+        return q, sq.sum(-1).mean(1).sum()
 
     def per_agent_actor_losses(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """[n]: -mean_B w.Q1(o, (a_-i from buffer, pi_i(o_i, w)), w); the n critic calls in one batch."""
@@ -218,16 +222,18 @@ class MOMATD3:
         """Context of the update's forward passes: bf16 autocast when configured (backward follows it)."""
         return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.update_precision == "bfloat16")
 
-    def update(self, b: dict[str, torch.Tensor]) -> dict[str, float]:
+    def update(self, b: dict[str, torch.Tensor]) -> dict:
+        """One TD3 update. Returns critic_loss (and actor_loss on delayed steps) as floats, and q_mean: Q1's
+        mean per objective over the batch, a [d] tensor left on its device (read only when logged)."""
         if self.cfg.preference_relabel > 0:
             b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, self.cfg.preference_alpha)
         self.critic_opt.zero_grad(set_to_none=True)
         with self.precision():
-            loss_c = self.critic_loss(b)
+            q, loss_c = self.critic_values_and_loss(b)
         loss_c.backward()
         self.critic_opt.step()
         self.n_updates += 1
-        out = {"critic_loss": loss_c.item()}
+        out = {"critic_loss": loss_c.item(), "q_mean": q[0].detach().float().mean(0)}
         if self.n_updates % self.cfg.policy_frequency == 0:
             params = list(self.actor.parameters())
             with self.precision():

@@ -39,6 +39,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls, skip=(), defaults_
         dflt = None if defaults_none else default
         if kind is tuple:
             parser.add_argument(flag, type=int, nargs="+", default=dflt, help=help_)
+        elif kind is bool:  # --flag / --no-flag (type=bool would read "False" as True)
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=dflt, help=help_)
         else:
             parser.add_argument(flag, type=kind, default=dflt, help=help_)
 
