@@ -42,6 +42,10 @@ def test_outer_loop_splits_budget_and_covers_with_grid_policies(tmp_path):
     members = [json.loads((tmp_path / "outer" / f"omega_{k}" / "metrics.json").read_text())[-1] for k in range(3)]
     assert [m["step"] for m in members] == [101, 100, 100]
     assert len(row["returns"]) == 3 and row["step"] == 301
+    rows = json.loads((tmp_path / "outer" / "metrics.json").read_text())
+    wall = sum(m["wall_s"] for m in members)  # the outer loop's time: its members'
+    assert wall > 0 and rows[-1]["wall_s"] == pytest.approx(wall, abs=0.2)
+    assert [r["wall_s"] for r in rows] == sorted(r["wall_s"] for r in rows)
     assert set(map(tuple, row["front"])) <= set(map(tuple, row["returns"]))
     assert json.loads((tmp_path / "outer" / "config.json").read_text())["grid"] == [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
 

@@ -48,7 +48,7 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
     atomic_write_json(out / "config.json", config)
     # the outer loop's coverage set after each member (eval/*) in DIR, each member's training in DIR/omega_k
     tracker = tracker_for(run, check_task_id(run.task).objectives, config)
-    points, rows, spent = [], [], 0
+    points, rows, spent, wall = [], [], 0, 0.0
     for k, (w, steps) in enumerate(zip(grid, budgets(run.steps, grid_size))):
         sub = dataclasses.replace(run, algo="moma-td3", steps=steps, out=str(Path(run.out) / f"omega_{k}"),
                                   seed=run.seed * 1000 + k, eval_every_episodes=10 ** 9,
@@ -57,10 +57,11 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
         trainer = Trainer(sub, algo_config, resume=resume and member_done, progress=progress, fixed_omega=w)
         row = trainer.train()
         spent += steps
+        wall += trainer.state["wall_s"]  # the members' training time so far, as a Trainer's row counts it
         points.append(row["returns"][0])
         front = metrics.pareto_front(np.array(points))
         u_returns = conditioned_returns(grid, points, u_weights)
-        rows.append({"step": spent, "episode": k + 1, **metrics.all_metrics(front, u_weights, u_returns), "wall_s": 0.0,
+        rows.append({"step": spent, "episode": k + 1, **metrics.all_metrics(front, u_weights, u_returns), "wall_s": round(wall, 1),
                      "front": front.tolist(), "returns": points.copy(), "grid": grid[: k + 1].tolist(),
                      "utility_weights": u_weights.tolist(), "utility_returns": u_returns.tolist()})
         write_metrics(out, rows)
