@@ -1,4 +1,8 @@
-"""Replay buffer in preallocated arrays (no per-transition Python objects)."""
+"""Replay buffer in preallocated arrays (no per-transition Python objects).
+
+The numpy arrays are the buffer (what checkpoints hold). On a device other than the CPU it keeps a copy
+there too, one packed row per transition (one host-to-device copy per step), and samples from that copy:
+the same rows as the numpy path for the same generator, gathered on the device."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +12,10 @@ import torch
 class ReplayBuffer:
     FIELDS = ("obs", "actions", "reward", "next_obs", "terminated", "w")
 
-    def __init__(self, capacity: int, n_agents: int, obs_dim: int, act_dim: int, n_objectives: int):
+    def __init__(self, capacity: int, n_agents: int, obs_dim: int, act_dim: int, n_objectives: int,
+                 device: torch.device | str | None = None, device_copy: bool | None = None):
+        """device: where `sample` puts its batch. device_copy: keep and sample the copy on `device` (default:
+        when it is not the CPU; True on the CPU runs that code path where there is no GPU, as tests do)."""
         self.capacity, self.size, self.pos = int(capacity), 0, 0
         f32 = np.float32
         self.obs = np.zeros((capacity, n_agents, obs_dim), f32)
@@ -17,16 +24,23 @@ class ReplayBuffer:
         self.next_obs = np.zeros((capacity, n_agents, obs_dim), f32)
         self.terminated = np.zeros((capacity,), f32)
         self.w = np.zeros((capacity, n_objectives), f32)
+        self.device = torch.device(device or "cpu")
+        use_copy = self.device.type != "cpu" if device_copy is None else device_copy
+        self.on_device = DeviceCopy(self, self.device) if use_copy else None
 
     def add(self, obs, actions, reward, next_obs, terminated: bool, w) -> None:
         p = self.pos
         self.obs[p], self.actions[p], self.reward[p] = obs, actions, reward
         self.next_obs[p], self.terminated[p], self.w[p] = next_obs, float(terminated), w
+        if self.on_device is not None:
+            self.on_device.write(p, p + 1)
         self.pos = (p + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         idx = rng.integers(0, self.size, size=batch_size)
+        if self.on_device is not None:
+            return self.on_device.gather(idx)
         return {k: torch.from_numpy(getattr(self, k)[idx]) for k in self.FIELDS}
 
     # --- checkpointing: plain arrays, never pickle ---
@@ -40,3 +54,26 @@ class ReplayBuffer:
         self.size, self.pos = (int(v) for v in state["meta"])
         for k in self.FIELDS:
             getattr(self, k)[: self.size] = state[k]
+        if self.on_device is not None:
+            self.on_device.write(0, self.size)
+
+
+class DeviceCopy:
+    """The buffer's rows on a device, packed [capacity, width] (the fields side by side, float32)."""
+
+    def __init__(self, buffer: ReplayBuffer, device: torch.device):
+        self.buffer, self.device = buffer, device
+        self.widths = [int(np.prod(getattr(buffer, k).shape[1:])) for k in buffer.FIELDS]
+        self.rows = torch.zeros(buffer.capacity, sum(self.widths), device=device)
+
+    def write(self, start: int, stop: int) -> None:
+        b = self.buffer
+        packed = np.concatenate([getattr(b, k)[start:stop].reshape(stop - start, -1) for k in b.FIELDS], axis=1)
+        self.rows[start:stop].copy_(torch.from_numpy(packed), non_blocking=False)
+
+    def gather(self, idx: np.ndarray) -> dict[str, torch.Tensor]:
+        rows = self.rows[torch.from_numpy(idx).to(self.device)]
+        out = {}
+        for k, part in zip(self.buffer.FIELDS, rows.split(self.widths, dim=1)):
+            out[k] = part.reshape(len(idx), *getattr(self.buffer, k).shape[1:])
+        return out

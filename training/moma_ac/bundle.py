@@ -51,8 +51,8 @@ def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int
     agents = []
     for i, a in enumerate(spec.agents):
         trunk_i, head_i = actor.agent_modules(i)
-        trunk = {f"trunk.{k}": v.detach().clone().contiguous() for k, v in trunk_i.state_dict().items()}
-        head = {f"head.{k}": v.detach().clone().contiguous() for k, v in head_i.state_dict().items()}
+        trunk = {f"trunk.{k}": v.detach().cpu().clone().contiguous() for k, v in trunk_i.state_dict().items()}
+        head = {f"head.{k}": v.detach().cpu().clone().contiguous() for k, v in head_i.state_dict().items()}
         data = st_save({**trunk, **head}, metadata={"agent": str(i), "task_id": spec.task_id})
         fname = f"agent_{i}.safetensors"
         (tmp / fname).write_bytes(data)

@@ -15,7 +15,11 @@ def training_command(cfg: dict) -> str:
     args = [f"--task {run['task']}", f"--algo {run['algo']}", f"--steps {run['steps']}", f"--seed {run['seed']}"]
     for f in dataclasses.fields(RunConfig):
         if f.name not in ("task", "algo", "steps", "seed", "out") and run.get(f.name, f.default) != f.default:
-            args.append(f"--{f.name.replace('_', '-')} {run[f.name]}")
+            flag = f.name.replace("_", "-")
+            if isinstance(f.default, bool):  # --flag / --no-flag
+                args.append(f"--{flag}" if run[f.name] else f"--no-{flag}")
+            else:
+                args.append(f"--{flag} {run[f.name]}")
     defaults = make_config("moma-td3" if run["algo"] == "outer-td3" else run["algo"]).to_dict()
     as_list = lambda v: list(v) if isinstance(v, (list, tuple)) else v  # config.json holds tuples as lists
     for k, v in cfg["algo_config"].items():

@@ -20,7 +20,7 @@ def _optimizer_tensors(prefix: str, opt: torch.optim.Optimizer) -> tuple[dict, d
     tensors = {}
     for idx, st in sd["state"].items():
         for k, v in st.items():
-            tensors[f"{prefix}.{idx}.{k}"] = v if torch.is_tensor(v) else torch.tensor(v)
+            tensors[f"{prefix}.{idx}.{k}"] = v.cpu() if torch.is_tensor(v) else torch.tensor(v)
     return tensors, {"param_groups": sd["param_groups"]}
 
 
@@ -37,7 +37,7 @@ def save(path: Path, algo, buffer, state: dict, torch_generator: torch.Generator
     tmp = new_temp_dir(path)
     tensors, opt_meta = {}, {}
     for name, module in algo.modules().items():
-        tensors.update({f"{name}.{k}": v.contiguous() for k, v in module.state_dict().items()})
+        tensors.update({f"{name}.{k}": v.cpu().contiguous() for k, v in module.state_dict().items()})
     for name, opt in algo.optimizers().items():
         t, meta = _optimizer_tensors(name, opt)
         tensors.update(t)

@@ -34,6 +34,7 @@ def run_job(job: Job) -> dict:
     """Train one run to completion (or resume it) and return its final metrics. Runs in a Ray worker."""
     import torch
 
+    from .device import on_cpu
     from .outer_loop import train_outer_loop
     from .overestimation import PAPER_HYPOTHESIS, study
     from .training import RunConfig, Trainer
@@ -55,7 +56,7 @@ def run_job(job: Job) -> dict:
         row = trainer.train()
         if job.algo in PAPER_HYPOTHESIS:  # the paper's utility-overestimation study of every centralised-critic run
             a = trainer.algo
-            res = study(a.actor, a.critics, job.task, gamma=a.cfg.gamma, max_episode_steps=run.max_episode_steps,
+            res = study(on_cpu(a.actor), on_cpu(a.critics), job.task, gamma=a.cfg.gamma, max_episode_steps=run.max_episode_steps,
                         algo=job.algo)
             atomic_write_json(Path(job.out) / "overestimation.json", res)
     summary = {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from . import checkpoint, metrics, testbed
+from . import checkpoint, device as devices, metrics, testbed
 from .algos import check_algo, make_algo, make_config
 from .buffer import ReplayBuffer
 from .errors import MomaError
@@ -58,6 +58,9 @@ class RunConfig:
     """TensorBoard event-file dir ('' = none): eval metrics and front, losses, mean Q, env steps/s"""
     wandb: bool = False
     """also log to a Weights & Biases run in --out (offline unless WANDB_MODE is set: no network needed)"""
+    device: str = "auto"
+    """cpu, cuda (or cuda:N) or auto (CUDA when torch sees it): networks, replay sampling and the update; acting
+    runs there too, evaluation on a CPU copy of the actor (the computation a bundle does)"""
 
     def __post_init__(self):
         testbed.check_task_id(self.task)
@@ -67,11 +70,13 @@ class RunConfig:
                 raise MomaError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.threads < 0:
             raise MomaError(f"--threads must be >= 0, got {self.threads}")
+        devices.check(self.device)
 
 
-def seed_everything(seed: int) -> tuple[np.random.Generator, torch.Generator]:
+def seed_everything(seed: int, device: torch.device | str = "cpu") -> tuple[np.random.Generator, torch.Generator]:
+    """numpy's generator (env resets, omegas, buffer indices), the update's torch generator on `device`."""
     torch.manual_seed(seed)
-    return np.random.default_rng(seed), torch.Generator().manual_seed(seed)
+    return np.random.default_rng(seed), torch.Generator(device=device).manual_seed(seed)
 
 
 def actor_policy(actor):
@@ -104,6 +109,7 @@ class Trainer:
         baseline); the networks then see a constant preference input [1]."""
         self.run, self.progress, self.on_eval = run, progress, on_eval
         self.fixed_omega = None if fixed_omega is None else np.asarray(fixed_omega, dtype=np.float64)
+        self.device = devices.resolve(run.device)  # before anything is written: a bad device leaves no run dir
         self.dir = ensure_writable_dir(run.out)
         self.ckpt_dir = self.dir / "checkpoint"
         if run.threads:
@@ -113,12 +119,12 @@ class Trainer:
         self.env = testbed.make(run.task, max_episode_steps=run.max_episode_steps)
         self.spec = self.env.spec
         self.algo_config = algo_config or make_config(run.algo)
-        self.rng, self.tgen = seed_everything(run.seed)
+        self.rng, self.tgen = seed_everything(run.seed, self.device)
         learner_spec = self.spec if self.fixed_omega is None else dataclasses.replace(self.spec, objectives=("utility",))
-        self.algo = make_algo(run.algo, learner_spec, self.algo_config, generator=self.tgen)
+        self.algo = make_algo(run.algo, learner_spec, self.algo_config, generator=self.tgen, device=self.device)
         s = learner_spec
         self.buffer = ReplayBuffer(min(self.algo_config.buffer_size, run.steps), s.n_agents, s.obs_dim, s.act_dim,
-                                   s.n_objectives)
+                                   s.n_objectives, device=self.device)
         self.pool = EnvPool(run.task, run.max_episode_steps)
         self.state = {"step": 0, "episode": 0, "rows": [], "last_ckpt_step": 0, "wall_s": 0.0}
         resumed = resume and self.ckpt_dir.exists()
@@ -131,7 +137,7 @@ class Trainer:
                                    purge_after=self.state["step"] if resumed else None)
 
     def describe(self) -> dict:
-        return {"run": dataclasses.asdict(self.run), "algo_config": self.algo_config.to_dict(),
+        return {"run": dataclasses.asdict(self.run), "device": str(self.device), "algo_config": self.algo_config.to_dict(),
                 "task_spec": {"n_agents": self.spec.n_agents, "obs_dim": self.spec.obs_dim,
                               "act_dims": list(self.spec.act_dims), "objectives": list(self.spec.objectives)}}
 
@@ -155,7 +161,7 @@ class Trainer:
         self.state["last_ckpt_step"] = self.state["step"]
 
     def policy(self):
-        policy = actor_policy(self.algo.actor)
+        policy = actor_policy(devices.on_cpu(self.algo.actor))
         if self.fixed_omega is None:
             return policy
         return lambda obs, w: policy(obs, np.ones((obs.shape[0], 1), dtype=np.float32))
@@ -182,7 +188,7 @@ class Trainer:
             w = sample_simplex(self.rng, self.spec.n_objectives, alpha=self.algo_config.preference_alpha)
         else:
             w = np.ones(1, dtype=np.float32)
-        w_t = torch.from_numpy(w).unsqueeze(0)
+        w_t = torch.from_numpy(w).unsqueeze(0).to(self.device)
         obs = self.env.reset_arrays(seed=int(self.rng.integers(2**31))).astype(np.float32)
         ret = np.zeros(self.spec.n_objectives)
         mask = self.algo.action_mask.numpy()
@@ -190,7 +196,8 @@ class Trainer:
             if st["step"] < cfg.learning_starts:
                 action = self.rng.uniform(-1, 1, mask.shape).astype(np.float32) * mask
             else:
-                action = self.algo.act(torch.from_numpy(obs).unsqueeze(0), w_t, cfg.exploration_noise)[0].numpy()
+                obs_t = torch.from_numpy(obs).unsqueeze(0).to(self.device)
+                action = self.algo.act(obs_t, w_t, cfg.exploration_noise)[0].cpu().numpy()
             next_obs, reward, term, trunc = self.env.step_arrays(action)
             next_obs = next_obs.astype(np.float32)
             stored = reward if self.fixed_omega is None else [self.fixed_omega @ reward]

@@ -30,7 +30,7 @@ def make_config(name: str, **overrides):
     return config_cls(**overrides)
 
 
-def make_algo(name: str, spec, config=None, generator=None):
+def make_algo(name: str, spec, config=None, generator=None, device="cpu"):
     algo_cls, _ = check_algo(name)
     config = config if config is not None else make_config(name)
-    return algo_cls(spec.obs_dim, spec.act_dims, spec.n_objectives, config, generator=generator)
+    return algo_cls(spec.obs_dim, spec.act_dims, spec.n_objectives, config, generator=generator, device=device)

@@ -39,14 +39,14 @@ class INDMOTD3:
     name = "ind-td3"
 
     def __init__(self, obs_dim: int, act_dims: tuple[int, ...], n_objectives: int, config: TD3Config,
-                 generator: torch.Generator | None = None):
-        self.cfg, self.act_dims = config, tuple(act_dims)
-        self.learners = [MOMATD3(obs_dim, (a,), n_objectives, config, generator) for a in act_dims]
+                 generator: torch.Generator | None = None, device: torch.device | str = "cpu"):
+        self.cfg, self.act_dims, self.device = config, tuple(act_dims), torch.device(device)
+        self.learners = [MOMATD3(obs_dim, (a,), n_objectives, config, generator, device) for a in act_dims]
         self.actor = IndependentActors([l.actor for l in self.learners])
         mask = torch.zeros(len(act_dims), max(act_dims))
         for i, a in enumerate(act_dims):
             mask[i, :a] = 1
-        self.action_mask, self.generator = mask, generator
+        self.action_mask, self.generator = mask.to(self.device), generator
 
     @property
     def n_updates(self) -> int:

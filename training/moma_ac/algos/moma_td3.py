@@ -104,7 +104,7 @@ def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator,
     if k == 0:
         return b
     alpha = alpha or (1,) * b["w"].shape[1]
-    e = -torch.rand(k, sum(alpha), generator=generator).clamp_min(1e-12).log()  # Exp(1) draws
+    e = -torch.rand(k, sum(alpha), generator=generator, device=b["w"].device).clamp_min(1e-12).log()  # Exp(1) draws
     g = torch.stack([part.sum(1) for part in e.split(list(alpha), dim=1)], dim=1)  # Gamma(alpha_j)
     return {**b, "w": torch.cat([g / g.sum(1, keepdim=True), b["w"][k:]])}
 
@@ -130,7 +130,7 @@ def explore(actor, obs, w, noise_std: float, mask: torch.Tensor, generator) -> t
     """obs [B, n, o], w [B, d] -> actor actions [B, n, a] plus Gaussian noise on real slots, in [-1, 1]."""
     a = actor(obs, w)
     if noise_std > 0:
-        a = (a + torch.randn(a.shape, generator=generator) * noise_std * mask).clamp(-1, 1)
+        a = (a + torch.randn(a.shape, generator=generator, device=a.device) * noise_std * mask).clamp(-1, 1)
     return a
 
 
@@ -138,13 +138,15 @@ class MOMATD3:
     name = "moma-td3"
 
     def __init__(self, obs_dim: int, act_dims: tuple[int, ...], n_objectives: int, config: TD3Config,
-                 generator: torch.Generator | None = None):
+                 generator: torch.Generator | None = None, device: torch.device | str = "cpu"):
+        """generator: on `device` (the update's noise and relabelling draw from it)."""
         check_alpha(config.preference_alpha, n_objectives)
-        self.cfg = config
+        self.cfg, self.device = config, torch.device(device)
         self.n_agents, self.n_objectives = len(act_dims), n_objectives
-        self.actor = MultiHeadActor(obs_dim, act_dims, n_objectives, config.hidden)
+        # initialised on the CPU (the same weights for a seed on every device), then moved
+        self.actor = MultiHeadActor(obs_dim, act_dims, n_objectives, config.hidden).to(self.device)
         critic_in = self.n_agents * (obs_dim + self.actor.act_dim) + n_objectives
-        self.critics = VectorCritics(critic_in, n_objectives, config.n_critics, config.hidden)
+        self.critics = VectorCritics(critic_in, n_objectives, config.n_critics, config.hidden).to(self.device)
         self.actor_target, self.critics_target = copy.deepcopy(self.actor), copy.deepcopy(self.critics)
         for p in (*self.actor_target.parameters(), *self.critics_target.parameters()):
             p.requires_grad_(False)
@@ -155,7 +157,7 @@ class MOMATD3:
         mask = torch.zeros(self.n_agents, self.actor.act_dim)
         for i, a in enumerate(act_dims):
             mask[i, :a] = 1
-        self.action_mask = mask
+        self.action_mask = mask.to(self.device)
         self.generator = generator
         self.n_updates = 0
 
@@ -166,7 +168,7 @@ class MOMATD3:
         cfg = self.cfg
         next_actions = self.actor_target(b["next_obs"], b["w"])
         if cfg.policy_noise > 0:
-            noise = torch.randn(next_actions.shape, generator=self.generator) * cfg.policy_noise
+            noise = torch.randn(next_actions.shape, generator=self.generator, device=next_actions.device) * cfg.policy_noise
             next_actions = (next_actions + noise.clamp(-cfg.noise_clip, cfg.noise_clip) * self.action_mask).clamp(-1, 1)
         q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], next_actions, b["w"]))
         return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * pick_target(q_next, b["w"])
@@ -220,7 +222,7 @@ class MOMATD3:
 
     def precision(self):
         """Context of the update's forward passes: bf16 autocast when configured (backward follows it)."""
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.cfg.update_precision == "bfloat16")
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.update_precision == "bfloat16")
 
     def update(self, b: dict[str, torch.Tensor]) -> dict:
         """One TD3 update. Returns critic_loss (and actor_loss on delayed steps) as floats, and q_mean: Q1's
