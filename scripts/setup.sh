@@ -22,10 +22,23 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     || { echo "[setup] error: the Python environment is incomplete after install" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
-# ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
+# Debian's Chromium for the dashboard's browser test (Playwright drives it; it cannot download a browser here)
+if ! command -v chromium >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "[setup] installing Debian's chromium (the dashboard test's browser)"
+    export DEBIAN_FRONTEND=noninteractive
+    { apt-get install -y -q chromium >/tmp/moma-apt.log 2>&1 \
+      || { apt-get update -q >>/tmp/moma-apt.log 2>&1 && apt-get install -y -q chromium >>/tmp/moma-apt.log 2>&1; }; } \
+      || { echo "[setup] error: apt-get install chromium failed (see /tmp/moma-apt.log)" >&2; exit 1; }
+  else
+    echo "[setup] warning: no chromium on PATH: tests/test_dashboard.py needs it (apt-get install chromium)" >&2
+  fi
+fi
+ (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
 site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
 ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' | grep -v moma_interfaces > "$site/moma_ros.pth"
 for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-record moma_bringup.record" "moma-announce moma_trainer.announce" \
+            "moma-dashboard moma_bringup.dashboard" \
             "moma-trainer-node moma_trainer.trainer_node"; do
   set -- $tool
   printf '#!/bin/sh\nexec "$(dirname "$0")/python" -m %s "$@"\n' "$2" > ".venv/bin/$1"

@@ -162,6 +162,7 @@ class SimNode(Node):
         self.rate_window = (time.monotonic(), 0)
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
+        self.agent_round_trips = [deque(maxlen=2000) for _ in range(n)]  # lockstep: -> this agent's answer
         self.start_episode()
         # watchdogs, re-sends and the realtime rate run on a steady clock: the ROS clock is what this node publishes
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -298,6 +299,8 @@ class SimNode(Node):
             self.counters[i].count("stale_actions")
             return
         self.answered_once[i] = True
+        if self.answers[i] is None:
+            self.agent_round_trips[i].append(time.monotonic() - self.published_at)
         self.answers[i] = (key, torques)
         if all(a is not None for a in self.answers):
             self.try_step_lockstep(timed_out=False)
@@ -446,9 +449,7 @@ class SimNode(Node):
             c.tick()
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
                  "mode": self.mode, "paused": self.paused}
-        if self.round_trips:
-            p50, p99 = np.percentile(np.array(self.round_trips) * 1e3, [50, 99])
-            extra.update(round_trip_p50_ms=round(float(p50), 3), round_trip_p99_ms=round(float(p99), 3))
+        extra.update(round_trip_ms(self.round_trips))
         extra["preference"] = self.preference
         statuses = [self.sim_counters.status(extra)]
         for i, c in enumerate(self.counters):
@@ -460,8 +461,16 @@ class SimNode(Node):
             elif misses:
                 level = ERROR if misses >= MISSES_ERROR else WARN
                 message = f"{misses} deadline miss(es) (zero torque) in the last {WINDOW_S} s"
-            statuses.append(c.status(level=level, message=message))
+            statuses.append(c.status(round_trip_ms(self.agent_round_trips[i]), level=level, message=message))
         self.diag_pub.publish(diagnostic_array(self, statuses))
+
+
+def round_trip_ms(seconds) -> dict:
+    """p50/p99 in ms of the last round trips ({} before the first)."""
+    if not seconds:
+        return {}
+    p50, p99 = np.percentile(np.array(seconds) * 1e3, [50, 99])
+    return {"round_trip_p50_ms": round(float(p50), 3), "round_trip_p99_ms": round(float(p99), 3)}
 
 
 def main(args=None) -> int:

@@ -1,0 +1,247 @@
+"""moma-dashboard: a local web page over a running stack.
+
+    moma-dashboard --bundle B [--namespace /moma] [--port 8080] [--bind 127.0.0.1] [--allow-origin URL ...]
+
+The page shows the bundle's offline front (every evaluated omega's return, the front highlighted) with the
+live episode's running return and the last episodes' returns on it, the omega each agent acts with (read
+from its actions), the sim's and every agent's diagnostics (misses, rejected messages, round-trip p50/p99),
+and an omega slider (2 objectives; a simplex picker for 3) that publishes on the stack's `preference` topic,
+where the sim validates it as it does any other publisher's (a refused omega is counted there).
+
+Served from the installed packages (Flask, plotly.js from the plotly package): nothing needs the internet.
+Binds 127.0.0.1; requests whose Host or Origin is not this server's local address are refused (403) unless
+--allow-origin names them (DNS rebinding and cross-site posts from other pages the browser has open).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import threading
+from collections import deque
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
+from std_msgs.msg import Float32MultiArray, String
+
+from moma_ac import bundle as bundles
+from moma_ac.errors import MomaError
+from moma_common import graph
+from moma_interfaces.msg import AgentAction, ObjectiveVector
+
+PAGE = Path(__file__).with_name("dashboard_page")
+LAST_EPISODES = 20
+OFFLINE_EPISODE_STEPS = 1000  # moma-eval's and training's evaluation episodes (the paper's 1000)
+# the latest action is all the page needs: best effort, so a slow browser never holds back the stack
+LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+# every step's reward, for the running return (reliable, with room for a burst of lockstep steps)
+EVERY_REWARD = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class DashboardNode(Node):
+    """Keeps what the page shows, updated by the stack's topics; `snapshot()` is read by the HTTP threads."""
+
+    def __init__(self, manifest: dict, offline: dict, namespace: str):
+        super().__init__("dashboard", namespace=namespace)
+        self.lock = threading.Lock()
+        self.n_agents, self.objectives = len(manifest["agents"]), list(manifest["objectives"])
+        self.static = {"task": manifest["task_id"], "objectives": self.objectives, "namespace": namespace, **offline}
+        self.episodes = deque(maxlen=LAST_EPISODES)
+        self.running, self.running_steps = np.zeros(len(self.objectives)), 0
+        self.active = None  # the sim's active omega
+        self.agent_omega = [None] * self.n_agents
+        self.status = {}  # diagnostic status name (namespace stripped) -> {level, message, values}
+        self.pref_pub = self.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
+        self.create_subscription(String, graph.topic(namespace, "episode"), self.on_episode, graph.EPISODES)
+        self.create_subscription(ObjectiveVector, graph.topic(namespace, "reward"), self.on_reward, EVERY_REWARD)
+        self.create_subscription(Float32MultiArray, graph.active_preference_topic(namespace), self.on_active,
+                                 graph.LATCHED)
+        for i in range(self.n_agents):
+            self.create_subscription(AgentAction, graph.action_topic(namespace, i),
+                                     lambda m, i=i: self.on_action(i, m), LATEST)
+        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
+        self.prefix = namespace.rstrip("/") + "/"
+
+    # --- ROS callbacks: short, under the lock ---
+    def on_episode(self, msg: String) -> None:
+        e = json.loads(msg.data)
+        with self.lock:
+            self.episodes.append({k: e.get(k) for k in ("episode", "return", "preference", "steps")})
+            self.running, self.running_steps = np.zeros(len(self.objectives)), 0
+
+    def on_reward(self, msg: ObjectiveVector) -> None:
+        with self.lock:
+            self.running += np.asarray(msg.values[: len(self.objectives)])
+            self.running_steps += 1
+
+    def on_active(self, msg: Float32MultiArray) -> None:
+        with self.lock:
+            self.active = [round(float(x), 6) for x in msg.data]
+
+    def on_action(self, i: int, msg: AgentAction) -> None:
+        with self.lock:
+            self.agent_omega[i] = [round(float(x), 6) for x in msg.preference]
+
+    def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            for s in msg.status:
+                if s.name.startswith(self.prefix):
+                    level = int.from_bytes(s.level, "little") if isinstance(s.level, bytes) else int(s.level)
+                    self.status[s.name[len(self.prefix):]] = {"level": level, "message": s.message,
+                                                              "values": {kv.key: kv.value for kv in s.values}}
+
+    # --- what the page reads and sends ---
+    def snapshot(self) -> dict:
+        with self.lock:
+            agents = [{"agent": i, "omega": self.agent_omega[i], "sim": self.status.get(f"sim/agent_{i}"),
+                       "policy": self.status.get(graph.policy_node_name(i))} for i in range(self.n_agents)]
+            return {**self.static, "active_preference": self.active, "episodes": list(self.episodes),
+                    "running": {"return": self.running.tolist(), "steps": self.running_steps},
+                    "sim": self.status.get(graph.SIM_NODE), "agents": agents,
+                    "preference_subscribers": self.pref_pub.get_subscription_count()}
+
+    def publish_preference(self, omega: list[float]) -> None:
+        self.pref_pub.publish(Float32MultiArray(data=[float(x) for x in omega]))
+
+
+def offline_front(path: str, manifest: dict) -> dict:
+    """The bundle's own evaluation: every omega's mean return (metrics.json) and the front (manifest)."""
+    front = manifest.get("front") or []
+    returns = front
+    metrics_file = Path(path) / "metrics.json"
+    if metrics_file.is_file():
+        returns = json.loads(metrics_file.read_text()).get("returns", front)
+    # the offline returns are over 1000-step episodes (the paper's evaluation): the page scales live ones to it
+    return {"front": front, "returns": returns, "offline_episode_steps": OFFLINE_EPISODE_STEPS}
+
+
+def parse_omega(body, d: int) -> list[float]:
+    """The page's omega: d finite numbers (the sim decides whether it is a valid preference)."""
+    omega = body.get("omega") if isinstance(body, dict) else None
+    if not isinstance(omega, list) or len(omega) != d or \
+            not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in omega):
+        raise ValueError(f"send {{\"omega\": [{d} finite numbers]}}")
+    return [float(x) for x in omega]
+
+
+def make_app(node: DashboardNode, allowed_hosts: set[str], allowed_origins: set[str]):
+    import flask
+    from plotly.offline import get_plotlyjs
+
+    app = flask.Flask(__name__, static_folder=None)
+    plotly_js = get_plotlyjs()
+
+    @app.before_request
+    def local_only():
+        # Host: a page from another site reaching us by a rebound DNS name; Origin: another page's script
+        if request_host() not in allowed_hosts:
+            return flask.jsonify(error=f"host {request_host()!r} is not allowed (see --allow-origin)"), 403
+        origin = flask.request.headers.get("Origin")
+        if origin is not None and origin not in allowed_origins:
+            return flask.jsonify(error=f"origin {origin!r} is not allowed (see --allow-origin)"), 403
+
+    def request_host() -> str:
+        return flask.request.headers.get("Host", "")
+
+    @app.get("/")
+    def index():
+        return flask.send_file(PAGE / "index.html")
+
+    @app.get("/dashboard.js")
+    def script():
+        return flask.send_file(PAGE / "dashboard.js")
+
+    @app.get("/plotly.min.js")
+    def plotly():
+        return flask.Response(plotly_js, mimetype="application/javascript")
+
+    @app.get("/state")
+    def state():
+        return flask.jsonify(node.snapshot())
+
+    @app.post("/preference")
+    def preference():
+        try:
+            omega = parse_omega(flask.request.get_json(silent=True), len(node.objectives))
+        except ValueError as e:
+            return flask.jsonify(error=str(e)), 400
+        node.publish_preference(omega)
+        return flask.jsonify(published=omega, subscribers=node.pref_pub.get_subscription_count())
+
+    return app
+
+
+def local_names(bind: str, port: int, allow: list[str]) -> tuple[set[str], set[str]]:
+    """(allowed Host headers, allowed Origin values): this server's loopback names and bind address, plus
+    every --allow-origin URL."""
+    hosts = {f"{h}:{port}" for h in ("127.0.0.1", "localhost", "[::1]")}
+    if bind not in ("0.0.0.0", "::"):
+        hosts.add(f"{bind}:{port}")
+    origins = {f"http://{h}" for h in hosts}
+    for url in allow:
+        parts = urlsplit(url)
+        if parts.scheme not in ("http", "https") or not parts.netloc:
+            raise MomaError(f"--allow-origin {url!r}: give a URL such as http://robot.local:{port}")
+        origins.add(f"{parts.scheme}://{parts.netloc}")
+        hosts.add(parts.netloc)
+    return hosts, origins
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-dashboard", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bundle", required=True, help="the bundle the stack runs (its front and objectives)")
+    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
+    p.add_argument("--bind", default="127.0.0.1", help="address to listen on (default: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="0 = any free port (printed)")
+    p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
+                   help="also accept requests for/from this origin (e.g. http://robot.local:8080); repeatable")
+    args = p.parse_args(argv)
+    try:
+        manifest = bundles.read_manifest(args.bundle)
+        offline = offline_front(args.bundle, manifest)
+    except MomaError as e:
+        print(f"moma-dashboard: error: {e}", file=sys.stderr)
+        return 2
+    import logging
+
+    from werkzeug.serving import make_server
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request (the page polls)
+
+    rclpy.init()
+    node = DashboardNode(manifest, offline, args.namespace)
+    try:
+        server = make_server(args.bind, args.port, None, threaded=True)
+        port = server.server_port
+        hosts, origins = local_names(args.bind, port, args.allow_origin)
+        server.app = make_app(node, hosts, origins)
+    except (OSError, MomaError) as e:
+        print(f"moma-dashboard: error: {e}", file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+        return 2
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    shown = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+    print(f"moma-dashboard: http://{shown}:{port}/ ({manifest['task_id']}, namespace {args.namespace}; "
+          f"{graph.ros_environment()})", flush=True)
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):  # Ctrl-C: rclpy's handler shuts the context down
+        pass
+    finally:
+        server.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
