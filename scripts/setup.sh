@@ -34,7 +34,7 @@ if ! command -v chromium >/dev/null; then
     echo "[setup] warning: no chromium on PATH: tests/test_dashboard.py needs it (apt-get install chromium)" >&2
   fi
 fi
- (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
+# ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
 site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
 ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' | grep -v moma_interfaces > "$site/moma_ros.pth"
 for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-record moma_bringup.record" "moma-announce moma_trainer.announce" \
