@@ -67,11 +67,17 @@ def test_every_moma_command_and_flag_in_the_docs_exists(page, cmd):
     assert (BIN / tool).is_file(), f"{page}: {tool} is not installed by scripts/setup.sh"
     # what follows --ros-args belongs to ROS (a node takes no argparse flags: it has no --help to ask)
     flags = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", cmd.split("--ros-args")[0])) - {"--help"}
-    if not flags:
+    if not flags and "--ros-args" in cmd:
         return
     text = help_text(tool)
     missing = sorted(f for f in flags if not re.search(rf"(?<![\w-]){re.escape(f)}(?![\w-])", text))
     assert not missing, f"{page}: `{cmd}` uses {missing}, which `{tool} --help` does not list"
+    if " ..." not in cmd:  # a command shown whole must carry the required flags (usage outside [brackets])
+        usage = text.split("\n\n")[0]
+        while re.search(r"\[[^\[\]]*\]", usage):
+            usage = re.sub(r"\[[^\[\]]*\]", "", usage)
+        required = set(re.findall(r"(?<![\w-])(--[a-z][a-z0-9-]*)", usage))
+        assert required <= flags, f"{page}: `{cmd}` lacks {sorted(required - flags)}, which {tool} requires"
 
 
 @pytest.mark.parametrize("page, cmd", [c for c in commands() if re.match(r"(python |)(bench|scripts)/", c[1])])
