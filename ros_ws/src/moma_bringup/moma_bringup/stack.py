@@ -2,6 +2,10 @@
 
 Shuts everything down on Ctrl-C or when any process dies; the exit code says which:
 0 = the sim finished its episodes, 3 = the sim died, 10 + i = agent i died, 130 = interrupted.
+
+Across machines each host starts its share with `--only` (`sim`, `agents`, `agent:1,2`); parameters come
+from flags and from a ROS 2 YAML file (`--params-file`, as `ros2 run ... --ros-args --params-file`): the
+nodes' defaults, then the file, then the flags given (the later wins, as rcl applies them in order).
 """
 from __future__ import annotations
 
@@ -19,13 +23,17 @@ from moma_bringup import defaults
 from moma_common import graph
 
 
-def ros_args(params: dict, node_name: str | None = None, namespace: str | None = None) -> list[str]:
-    """The `--ros-args` of one node: its name and namespace as remaps (the ROS 2 convention), then -p params."""
+def ros_args(params: dict, node_name: str | None = None, namespace: str | None = None,
+             params_file: str | None = None) -> list[str]:
+    """The `--ros-args` of one node: its name and namespace as remaps (the ROS 2 convention), the params file,
+    then -p params (after the file, so they override it)."""
     out = ["--ros-args"]
     if node_name:
         out += ["-r", f"__node:={node_name}"]
     if namespace:
         out += ["-r", f"__ns:={namespace}"]
+    if params_file:
+        out += ["--params-file", params_file]
     for k, v in params.items():
         if isinstance(v, bool):
             v = str(v).lower()
@@ -35,23 +43,64 @@ def ros_args(params: dict, node_name: str | None = None, namespace: str | None =
     return out
 
 
-def commands(args, n_agents: int) -> list[tuple[str, list[str]]]:
+SIM_FLAGS = ("seed", "mode", "action_timeout", "episodes", "realtime_factor", "max_episode_steps")
+
+
+def parse_only(spec: str | None, n_agents: int) -> tuple[bool, list[int]]:
+    """--only: (start the sim?, the agents to start). None = everything."""
+    if spec is None:
+        return True, list(range(n_agents))
+    sim, agents = False, []
+    for part in spec.split(";"):
+        part = part.strip()
+        if part == "sim":
+            sim = True
+        elif part == "agents":
+            agents += range(n_agents)
+        elif part.startswith("agent:"):
+            try:
+                agents += [int(x) for x in part[len("agent:"):].split(",")]
+            except ValueError:
+                raise MomaError(f"--only {spec!r}: agent:I,J takes agent indices, e.g. agent:0,2") from None
+        else:
+            raise MomaError(f"--only {spec!r}: give sim, agents or agent:I,J (';' joins them: 'sim;agent:0')")
+    bad = [i for i in agents if not 0 <= i < n_agents]
+    if bad:
+        raise MomaError(f"--only {spec!r}: the bundle has agents 0-{n_agents - 1}, not {bad}")
+    return sim, sorted(set(agents))
+
+
+def commands(args, n_agents: int, task: str) -> list[tuple[str, list[str]]]:
     py = sys.executable
-    sim = {"task": args.task, "seed": args.seed, "mode": args.mode, "action_timeout": args.action_timeout,
-           "episodes": args.episodes, "realtime_factor": args.realtime_factor,
-           "max_episode_steps": args.max_episode_steps}
+    start_sim, agents = parse_only(args.only, n_agents)
+    pf = os.path.abspath(args.params_file) if args.params_file else None
+    # only the flags given: the rest is the node's default or the params file's
+    sim = {"task": task, **{k: getattr(args, k) for k in SIM_FLAGS if getattr(args, k) is not None}}
     if args.paused:
         sim["paused"] = True
     if args.preference:  # the sim owns omega; the agents start with it too, so their first answers carry it
         sim["preference"] = args.preference
-    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace)])]
-    for i in range(n_agents):
-        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": args.task}
+    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace, pf)])] \
+        if start_sim else []
+    for i in agents:
+        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": task}
         if args.preference:
             params["initial_preference"] = args.preference
         cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node",
-                                    *ros_args(params, graph.policy_node_name(i), args.namespace)]))
+                                    *ros_args(params, graph.policy_node_name(i), args.namespace, pf)]))
     return cmds
+
+
+def check_params_file(path: str) -> None:
+    """One clear line for a file rcl would reject with a parser trace: readable YAML, node names -> ros__parameters."""
+    import yaml
+    try:
+        doc = yaml.safe_load(open(path))
+    except (OSError, yaml.YAMLError) as e:
+        raise MomaError(f"--params-file {path!r}: {' '.join(str(e).split())}") from None  # YAML's errors span lines
+    if not isinstance(doc, dict) or not all(isinstance(v, dict) and "ros__parameters" in v for v in doc.values()):
+        raise MomaError(f"--params-file {path!r}: expected node names (e.g. /moma/sim, /**) each with "
+                        "ros__parameters, as `ros2 param dump` writes")
 
 
 def forward(prefix: str, stream) -> None:
@@ -62,8 +111,14 @@ def forward(prefix: str, stream) -> None:
 
 def up(args) -> int:
     manifest = bundles.read_manifest(args.bundle)
-    if manifest["task_id"] != args.task:
-        raise MomaError(f"bundle {args.bundle!r} was trained for {manifest['task_id']!r}, not {args.task!r}")
+    task = args.task or manifest["task_id"]  # the bundle knows its task
+    if manifest["task_id"] != task:
+        raise MomaError(f"bundle {args.bundle!r} was trained for {manifest['task_id']!r}, not {task!r}")
+    if args.params_file:
+        check_params_file(args.params_file)
+    cmds = commands(args, len(manifest["agents"]), task)
+    if not cmds:
+        raise MomaError(f"--only {args.only!r} starts nothing")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the ROS environment as the user has it (defaults.py says why)
     print(f"[stack] {graph.ros_environment(env)} namespace={args.namespace}; any shell with the same environment "
           f"reaches it (moma-pref, moma-announce, ros2 topic pub)", flush=True)
@@ -72,7 +127,7 @@ def up(args) -> int:
     for sig in STOP_SIGNALS:
         signal.signal(sig, _interrupt)
     procs = []
-    for name, cmd in commands(args, len(manifest["agents"])):
+    for name, cmd in cmds:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 start_new_session=True)
         threading.Thread(target=forward, args=(name, proc.stdout), daemon=True).start()
@@ -100,7 +155,7 @@ def _interrupt(signum, frame):
 def wait_for_exit(procs) -> int:
     """Block until a process exits; the stack's exit code says which (see the module docstring)."""
     while True:
-        for k, (name, proc) in enumerate(procs):
+        for name, proc in procs:
             rc = proc.poll()
             if rc is None:
                 continue
@@ -108,7 +163,7 @@ def wait_for_exit(procs) -> int:
                 print("[stack] sim finished its episodes; stopping", flush=True)
                 return 0
             print(f"[stack] {name} (pid {proc.pid}) exited with code {rc}; stopping the stack", flush=True)
-            return 3 if name == "sim" else 10 + (k - 1)
+            return 3 if name == "sim" else 10 + int(name.split("_")[1])
         time.sleep(0.1)
 
 
@@ -130,14 +185,19 @@ def main(argv=None) -> int:
     sub = p.add_subparsers(dest="command", required=True)
     u = sub.add_parser("up", help="start sim + one policy process per agent")
     d = defaults.SIM
-    u.add_argument("--task", default=d["task"])
+    dflt = lambda k: f"(default: the params file's, else {d[k]})"
+    u.add_argument("--task", help="default: the bundle's task")
     u.add_argument("--bundle", required=True)
-    u.add_argument("--mode", default=d["mode"], choices=["lockstep", "realtime"])
-    u.add_argument("--seed", type=int, default=d["seed"])
-    u.add_argument("--episodes", type=int, default=d["episodes"], help="0 = forever")
-    u.add_argument("--action-timeout", type=float, default=d["action_timeout"])
-    u.add_argument("--realtime-factor", type=float, default=d["realtime_factor"])
-    u.add_argument("--max-episode-steps", type=int, default=d["max_episode_steps"])
+    u.add_argument("--mode", choices=["lockstep", "realtime"], help=dflt("mode"))
+    u.add_argument("--seed", type=int, help=dflt("seed"))
+    u.add_argument("--episodes", type=int, help="0 = forever " + dflt("episodes"))
+    u.add_argument("--action-timeout", type=float, help=dflt("action_timeout"))
+    u.add_argument("--realtime-factor", type=float, help=dflt("realtime_factor"))
+    u.add_argument("--max-episode-steps", type=int, help=dflt("max_episode_steps"))
+    u.add_argument("--only", metavar="PART", help="start only this host's share: sim, agents, agent:I,J "
+                   "(';' joins: 'sim;agent:0'); default: everything")
+    u.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file for every node it starts "
+                   "(`ros2 param dump` format); the flags given override it")
     u.add_argument("--namespace", default=defaults.NAMESPACE)
     u.add_argument("--preference", type=float, nargs="+", help="initial omega of every agent")
     u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
