@@ -52,3 +52,33 @@ def validate(omega, n_objectives: int) -> np.ndarray:
     if not total > 0:
         raise MomaError("preference sums to zero")
     return w / total
+
+
+def check_region(omega: np.ndarray, low, high) -> None:
+    """A deployment's allowed region of the simplex (e.g. the omegas a policy was trained and checked on):
+    low[i] <= omega[i] <= high[i] for every objective (one value = every objective)."""
+    lo = np.broadcast_to(np.asarray(low, dtype=np.float64), omega.shape)
+    hi = np.broadcast_to(np.asarray(high, dtype=np.float64), omega.shape)
+    if np.any(omega < lo - 1e-9) or np.any(omega > hi + 1e-9):
+        raise MomaError(f"omega {np.round(omega, 4).tolist()} is outside the allowed region "
+                        f"(omega_min {lo.tolist()}, omega_max {hi.tolist()})")
+
+
+def check_region_bounds(low, high, n_objectives: int) -> None:
+    """omega_min / omega_max: 1 or d values each, 0 <= min <= max <= 1, and some omega inside."""
+    for name, v in (("omega_min", low), ("omega_max", high)):
+        if len(v) not in (1, n_objectives) or not all(0.0 <= float(x) <= 1.0 for x in v):
+            raise MomaError(f"{name}: give 1 or {n_objectives} values in [0, 1], got {list(v)}")
+    lo = np.broadcast_to(np.asarray(low, dtype=np.float64), (n_objectives,))
+    hi = np.broadcast_to(np.asarray(high, dtype=np.float64), (n_objectives,))
+    if np.any(lo > hi) or lo.sum() > 1 + 1e-9 or hi.sum() < 1 - 1e-9:
+        raise MomaError(f"omega_min {lo.tolist()} / omega_max {hi.tolist()}: no omega on the simplex lies between them")
+
+
+def ramp(start, end, seconds: float, rate_hz: float) -> np.ndarray:
+    """[k, d]: omegas from `start` (excluded) to `end` (included, exact) along the straight line, one per
+    1 / rate_hz seconds: the line stays on the simplex, each point a valid omega."""
+    start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    k = max(1, int(np.ceil(seconds * rate_hz)))
+    t = np.arange(1, k + 1)[:, None] / k
+    return (1 - t) * start + t * end

@@ -22,7 +22,7 @@ from moma_interfaces.msg import AgentAction, AgentObservation
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
 from moma_ac.joint_state import ObservationDecoder, to_float64_field
-from moma_ac.preferences import validate
+from moma_ac.preferences import check_region, check_region_bounds, validate
 from moma_common import graph
 from moma_common.diagnostics import STALE, Counters, diagnostic_array
 from moma_common.parameters import declare
@@ -57,6 +57,9 @@ class PolicyNode(Node):
                        "control to the controller's command, e.g. the MuJoCo gear for N.m", ))
         self.backend = p("backend", "numpy", "per-message forward pass: numpy (AgentPolicy.step) or onnxruntime "
                          "(the bundle's agent_<i>.onnx, written by moma-export --onnx)")
+        self.omega_min = list(p("omega_min", [0.0], "refuse an omega with any omega_i below this (1 value = every "
+                                "objective; e.g. the trained range)"))
+        self.omega_max = list(p("omega_max", [1.0], "refuse an omega with any omega_i above this (1 or d values)"))
         stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
                           "observation", low=1)
         ns = graph.RELATIVE
@@ -71,6 +74,8 @@ class PolicyNode(Node):
             self.policy = bundles.load_agent(path, self.index, task_id=task or None)
             d = self.policy.omega_dim
             self.omega = validate(initial, d) if initial != [0.0] else np.full(d, 1.0 / d)
+            check_region_bounds(self.omega_min, self.omega_max, d)
+            check_region(self.omega, self.omega_min, self.omega_max)
         except MomaError as e:
             raise StartupError(f"agent {self.index}: {e}") from None
         self.bundle_path = path
@@ -161,7 +166,9 @@ class PolicyNode(Node):
 
     def on_preference(self, msg: Float32MultiArray) -> None:
         try:
-            self.omega = validate(msg.data, self.policy.omega_dim)
+            omega = validate(msg.data, self.policy.omega_dim)
+            check_region(omega, self.omega_min, self.omega_max)
+            self.omega = omega
         except MomaError as e:
             self.counters.count("rejected_preferences")
             self.get_logger().warn(f"preference {list(msg.data)} rejected ({e}); keeping {self.omega.round(4).tolist()}")
