@@ -58,6 +58,9 @@ def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
     _, path = actor_and_bundle
     omega, seed, steps, k = [0.7, 0.3], 5, 150, 2
     procs.start("sim", sim_cmd(seed=seed, episodes=k, max_episode_steps=steps, preference=omega))
+    # 2 x 150 lockstep steps take well under a second once the agents answer: the listener must have the sim's
+    # episode topic first, or the sim can be done (and gone) before discovery matched them
+    lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=omega))
     lis.wait_for(lambda: len(lis.episodes) == k, 90, f"{k} episodes")
@@ -317,7 +320,8 @@ def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ro
     lis.wait_for(lambda: int(lis.diag.get("sim/agent_1", {}).get("preference_disagreements", 0)) >= 5, 60,
                  "the sim zeroing agent 1's torque")
     lis.wait_for(lambda: lis.levels.get("sim/agent_1") == 2, 10, "ERROR for agent 1 in /diagnostics")
-    assert lis.levels.get("sim/agent_0") == 0 and "preference_disagreements" not in lis.diag["sim/agent_0"]
+    # agent 0 is never blamed for omega (under load it may miss a 0.1 s deadline: a WARN, not this)
+    assert "preference_disagreements" not in lis.diag["sim/agent_0"]
 
 
 def test_the_sim_owns_the_active_bundle(ros, actor_and_bundle, second_bundle):

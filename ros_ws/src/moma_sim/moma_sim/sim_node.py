@@ -436,10 +436,9 @@ class SimNode(Node):
     def apply_pause(self, paused: bool) -> None:
         was, self.paused = self.paused, paused
         if was and not paused and self.mode == "lockstep":
-            if all(a is not None for a in self.answers):
-                self.try_step_lockstep(timed_out=False)  # the answers that came in while paused
-            else:
-                self.publish_observations(resend=True)
+            # the current step asked again: fresh answers (an answer given while paused may carry an omega
+            # changed since, and a monitor that joined during the pause sees the step answered)
+            self.publish_observations(resend=True)
         self.get_logger().info("paused" if paused else "running")
 
     def publish_diagnostics(self) -> None:
