@@ -36,6 +36,32 @@ def actor_and_bundle(tmp_path, cheetah_spec):
     return actor, path
 
 
+@pytest.fixture
+def second_bundle(tmp_path, cheetah_spec):
+    """Another HalfCheetah-2x3 bundle (other weights, same spec): what a hot swap switches to."""
+    from moma_ac import bundle
+    from moma_ac.networks import MultiHeadActor
+    torch.manual_seed(11)
+    s = cheetah_spec
+    return bundle.export(MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64)), s,
+                         tmp_path / "bundle_b", algorithm="moma-td3", steps=1, seed=11)
+
+
+def offline_returns(bundle_path, omega, seeds, steps, task="HalfCheetah-2x3"):
+    """moma_ac evaluation of a bundle, one episode at a time, each action by the nodes' own step."""
+    import numpy as np
+
+    from moma_ac import bundle, testbed
+    from moma_ac.evaluation import run_episodes
+    torch.set_num_threads(1)
+    policy = bundle.team_policy(bundle.load_team(bundle_path), per_message=True)
+    out = []
+    for s in seeds:
+        env = testbed.make(task, max_episode_steps=steps)
+        out.append(run_episodes(policy, [env], np.array([omega]), [s])[0])
+    return np.array(out)
+
+
 def random_batch(n, o, a, d, B=32, seed=0):
     g = torch.Generator().manual_seed(seed)
     w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))

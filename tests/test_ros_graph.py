@@ -5,36 +5,13 @@ import time
 
 import numpy as np
 import pytest
-import torch
 
+from conftest import offline_returns
 from ros_graph import PY, REPO, policy_cmd, sim_cmd
 
 TASK = "HalfCheetah-2x3"
 
 
-
-
-@pytest.fixture
-def second_bundle(tmp_path, cheetah_spec):
-    from moma_ac import bundle
-    from moma_ac.networks import MultiHeadActor
-    torch.manual_seed(11)
-    s = cheetah_spec
-    return bundle.export(MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64)), s,
-                         tmp_path / "bundle_b", algorithm="moma-td3", steps=1, seed=11)
-
-
-def offline_returns(bundle_path, omega, seeds, steps):
-    """moma_ac evaluation of the same bundle, one episode at a time, each action by the nodes' own step."""
-    from moma_ac import bundle, testbed
-    from moma_ac.evaluation import run_episodes
-    torch.set_num_threads(1)
-    policy = bundle.team_policy(bundle.load_team(bundle_path), per_message=True)
-    out = []
-    for s in seeds:
-        env = testbed.make(TASK, max_episode_steps=steps)
-        out.append(run_episodes(policy, [env], np.array([omega]), [s])[0])
-    return np.array(out)
 
 
 def test_nodes_start_from_colcon_install_and_python_m(ros, actor_and_bundle):

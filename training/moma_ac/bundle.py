@@ -90,20 +90,25 @@ def read_manifest(bundle: str | Path) -> dict:
         raise BundleError(f"bundle {str(bundle)!r} is not a directory")
     if not path.is_file():
         raise BundleError(f"bundle {str(bundle)!r} has no {MANIFEST}")
+    return parse_manifest(path.read_bytes(), str(path))
+
+
+def parse_manifest(text: bytes | str, where: str) -> dict:
+    """A manifest's JSON checked (format, version, fields); `where` names it in errors (a path, a topic)."""
     try:
-        m = json.loads(path.read_text())
+        m = json.loads(text)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise BundleError(f"{path}: not valid JSON ({e})") from None
+        raise BundleError(f"{where}: not valid JSON ({e})") from None
     if not isinstance(m, dict) or m.get("format") != FORMAT:
-        raise BundleError(f"{path}: not a {FORMAT} manifest")
+        raise BundleError(f"{where}: not a {FORMAT} manifest")
     if m.get("format_version") != FORMAT_VERSION:
-        raise BundleError(f"{path}: format_version {m.get('format_version')!r} is not supported (expected {FORMAT_VERSION})")
+        raise BundleError(f"{where}: format_version {m.get('format_version')!r} is not supported (expected {FORMAT_VERSION})")
     need = ("task_id", "algorithm", "objectives", "omega_dim", "network", "agents")
     missing = [k for k in need if k not in m]
     if missing:
-        raise BundleError(f"{path}: missing fields {', '.join(missing)}")
+        raise BundleError(f"{where}: missing fields {', '.join(missing)}")
     if not isinstance(m["agents"], list) or len(m["objectives"]) != m["omega_dim"]:
-        raise BundleError(f"{path}: inconsistent agents/objectives/omega_dim")
+        raise BundleError(f"{where}: inconsistent agents/objectives/omega_dim")
     return m
 
 
@@ -183,6 +188,15 @@ class AgentPolicy:
 def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> AgentPolicy:
     """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only)."""
     m = read_manifest(bundle)
+    entry = agent_entry(m, index, task_id)
+    path = Path(bundle) / str(entry.get("weights", ""))
+    if not path.is_file():
+        raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
+    return agent_from_bytes(m, index, path.read_bytes(), path.name)
+
+
+def agent_entry(m: dict, index: int, task_id: str | None = None) -> dict:
+    """The manifest's entry of agent `index`, checked against the task and the index."""
     if task_id is not None and m["task_id"] != task_id:
         raise BundleError(f"bundle was trained for task {m['task_id']!r}, not {task_id!r}")
     if not isinstance(index, int) or not 0 <= index < len(m["agents"]):
@@ -190,16 +204,19 @@ def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> Ag
     entry = m["agents"][index]
     if entry.get("index") != index:
         raise BundleError(f"manifest entry {index} is labelled agent {entry.get('index')!r}: mismatched agent index")
-    path = Path(bundle) / str(entry.get("weights", ""))
-    if not path.is_file():
-        raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
-    data = path.read_bytes()
+    return entry
+
+
+def agent_from_bytes(m: dict, index: int, data: bytes, name: str) -> AgentPolicy:
+    """Agent `index` of manifest `m` from its safetensors bytes (a file's, or a message's): sha256, format and
+    every shape checked; `name` labels errors."""
+    entry = agent_entry(m, index)
     if sha256(data) != entry.get("sha256"):
-        raise BundleError(f"{path.name}: sha256 does not match the manifest (file changed or corrupt)")
+        raise BundleError(f"{name}: sha256 does not match the manifest (file changed or corrupt)")
     try:
         tensors = st_load(data)
     except Exception as e:  # safetensors raises several error types for bad headers/data
-        raise BundleError(f"{path.name}: not a valid safetensors file ({e})") from None
+        raise BundleError(f"{name}: not a valid safetensors file ({e})") from None
     net = m["network"]
     hidden = tuple(int(h) for h in net["hidden"])
     obs_in, d = int(net["input_obs_dim"]), int(m["omega_dim"])
@@ -212,7 +229,7 @@ def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> Ag
         head.load_state_dict({k[len("head."):]: v for k, v in tensors.items() if k.startswith("head.")}, strict=True)
     except RuntimeError as e:
         first = str(e).strip().splitlines()[0]
-        raise BundleError(f"{path.name}: weights do not match the manifest's network ({first})") from None
+        raise BundleError(f"{name}: weights do not match the manifest's network ({first})") from None
     if spec.obs_dim > obs_in or spec.act_dim != len(spec.actuated_joints):
         raise BundleError(f"manifest agent {index}: observation/action sizes are inconsistent")
     trunk.eval(), head.eval()

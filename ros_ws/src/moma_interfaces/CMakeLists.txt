@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AgentAction.msg"
   "msg/EpisodeSummary.msg"
   "msg/ObjectiveVector.msg"
+  "msg/PolicyWeights.msg"
   DEPENDENCIES std_msgs)
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import time
 from array import array
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -17,7 +18,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, Float64MultiArray, String
 
-from moma_interfaces.msg import AgentAction, AgentObservation
+from moma_interfaces.msg import AgentAction, AgentObservation, PolicyWeights
 
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
@@ -60,6 +61,8 @@ class PolicyNode(Node):
         self.omega_min = list(p("omega_min", [0.0], "refuse an omega with any omega_i below this (1 value = every "
                                 "objective; e.g. the trained range)"))
         self.omega_max = list(p("omega_max", [1.0], "refuse an omega with any omega_i above this (1 or d values)"))
+        self.weights_cache = p("weights_cache", "", "directory where weights received over the graph are kept (a "
+                               "one-agent bundle); at start-up they are loaded instead of `bundle` ('' = off)")
         stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
                           "observation", low=1)
         ns = graph.RELATIVE
@@ -72,6 +75,7 @@ class PolicyNode(Node):
             raise StartupError(f"backend must be 'numpy' or 'onnxruntime', got {self.backend!r}")
         try:
             self.policy = bundles.load_agent(path, self.index, task_id=task or None)
+            path, self.policy = self._cached(path, self.policy)
             d = self.policy.omega_dim
             self.omega = validate(initial, d) if initial != [0.0] else np.full(d, 1.0 / d)
             check_region_bounds(self.omega_min, self.omega_max, d)
@@ -103,6 +107,8 @@ class PolicyNode(Node):
         # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
         self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED)
         self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
+        # this agent's own weights, for hosts that do not share the bundle's files (no other agent's reach it)
+        self.create_subscription(PolicyWeights, graph.weights_topic(ns, self.index), self.on_weights, graph.LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from {path}, "
@@ -192,6 +198,65 @@ class PolicyNode(Node):
         self.step_fn, self.bundle_path = new_step, msg.data
         self.counters.count("bundle_swaps")
         self.get_logger().info(f"switched to bundle {msg.data!r}")
+
+    def _cached(self, path: str, policy: bundles.AgentPolicy) -> tuple[str, bundles.AgentPolicy]:
+        """The weights_cache's bundle when it holds a verified, compatible one for this agent (a restart
+        resumes the latest weights received over the graph), else the start-up bundle."""
+        if not self.weights_cache or not (Path(self.weights_cache) / bundles.MANIFEST).is_file():
+            return path, policy
+        try:
+            cached = bundles.load_agent(self.weights_cache, self.index)
+            reason = compatible(cached, policy)
+        except MomaError as e:
+            reason = str(e)
+        if reason:
+            self.get_logger().warn(f"weights_cache {self.weights_cache!r} not used: {reason}")
+            return path, policy
+        self.get_logger().info(f"resuming the weights received last, from {self.weights_cache!r}")
+        return self.weights_cache, cached
+
+    def on_weights(self, msg: PolicyWeights) -> None:
+        """Weights over the graph: everything a bundle's files are checked for, then one atomic switch."""
+        source = msg.source or "?"
+        data = bytes(msg.safetensors)
+        try:
+            if msg.agent != self.index:
+                raise MomaError(f"weights for agent {msg.agent} on agent {self.index}'s topic")
+            m = bundles.parse_manifest(msg.manifest_json, f"policy_weights from {source!r}")
+            if msg.sha256 != bundles.agent_entry(m, self.index).get("sha256"):
+                raise MomaError("the message's sha256 differs from its manifest's")
+            if msg.sha256 == self.policy.manifest["agents"][self.index].get("sha256"):
+                return  # the weights it runs, delivered again (latched, or a re-announcement)
+            new = bundles.agent_from_bytes(m, self.index, data, f"agent_{self.index} weights from {source!r}")
+            reason = compatible(new, self.policy)
+            if not reason and self.backend != "numpy":
+                reason = "the onnxruntime backend loads a bundle's ONNX files: weights over the graph need backend numpy"
+        except MomaError as e:
+            reason = str(e)
+        if reason:
+            self.counters.count("rejected_weights")
+            self.get_logger().error(f"policy weights from {source!r} refused: {reason}; keeping {self.bundle_path!r}")
+            return
+        self._set_policy(new, new.step)
+        self.step_fn, self.bundle_path = new.step, f"weights {msg.sha256[:12]} from {source}"
+        self.counters.count("weights_swaps")
+        self.get_logger().info(f"switched to weights {msg.sha256[:12]} from {source!r}")
+        if self.weights_cache:
+            self._write_cache(m, data)
+
+    def _write_cache(self, manifest: dict, data: bytes) -> None:
+        """The received weights as a one-agent bundle: weights first, the manifest last (each atomic), so a
+        reader never sees a manifest without its file."""
+        import json
+
+        from moma_ac.io import atomic_write_bytes, atomic_write_text
+        try:
+            cache = Path(self.weights_cache)
+            cache.mkdir(parents=True, exist_ok=True)
+            atomic_write_bytes(cache / manifest["agents"][self.index]["weights"], data)
+            atomic_write_text(cache / bundles.MANIFEST, json.dumps(manifest, indent=1))
+        except OSError as e:
+            self.get_logger().error(f"weights_cache {self.weights_cache!r}: {e}")
 
     def publish_diagnostics(self) -> None:
         """STALE while no observation arrived for stale_periods control periods (sim paused, gone, or not

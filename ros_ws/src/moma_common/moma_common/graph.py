@@ -70,6 +70,11 @@ def bundle_topic(namespace: str) -> str:
     return topic(namespace, "policy_bundle")
 
 
+def weights_topic(namespace: str, agent: int) -> str:
+    """Agent i's own policy weights (moma_interfaces/PolicyWeights), latched: only agent i subscribes."""
+    return topic(namespace, f"agent_{agent}/policy_weights")
+
+
 def stamp_to_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -99,6 +104,12 @@ def no_subscriber_message(prog: str, topic_name: str, expect: int, count: int, w
 def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float = 5.0) -> tuple[int, bool]:
     """One-shot CLI publish on a LATCHED topic: wait (bounded) for `expect` subscribers, publish, wait
     for their acknowledgements. Returns (matched subscribers, all acknowledged)."""
+    return publish_latched_each(msg_type, [(topic_name, msg)], expect, wait)[0]
+
+
+def publish_latched_each(msg_type, items, expect: int = 1, wait: float = 5.0) -> list[tuple[int, bool]]:
+    """`publish_latched` of several (topic, message) pairs at once: every publisher waits for its `expect`
+    subscribers, then all publish together (one agent's weights per topic arrive at nearly the same time)."""
     import time
 
     import rclpy
@@ -107,13 +118,14 @@ def publish_latched(msg_type, topic_name: str, msg, expect: int = 1, wait: float
     rclpy.init()
     node = rclpy.create_node("moma_cli_publisher")
     try:
-        pub = node.create_publisher(msg_type, topic_name, LATCHED)
+        pubs = [node.create_publisher(msg_type, topic_name, LATCHED) for topic_name, _ in items]
         deadline = time.monotonic() + wait
-        while pub.get_subscription_count() < expect and time.monotonic() < deadline:
+        while any(p.get_subscription_count() < expect for p in pubs) and time.monotonic() < deadline:
             time.sleep(0.05)  # a CLI waiting for discovery: there is no executor to block
-        pub.publish(msg)
-        acked = pub.wait_for_all_acked(Duration(seconds=max(0.1, deadline - time.monotonic())))
-        return pub.get_subscription_count(), acked
+        for pub, (_, msg) in zip(pubs, items):
+            pub.publish(msg)
+        return [(p.get_subscription_count(), p.wait_for_all_acked(Duration(seconds=max(0.1, deadline - time.monotonic()))))
+                for p in pubs]
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -1,4 +1,7 @@
-"""announce_bundle BUNDLE: verify a bundle and announce it on policy_bundle (running agents hot-swap)."""
+"""announce_bundle BUNDLE: verify a bundle and announce it on policy_bundle (running agents hot-swap).
+
+--weights sends each agent its own weights instead, over the graph (agent_<i>/policy_weights): for policy
+nodes on hosts that do not share this filesystem."""
 from __future__ import annotations
 
 import argparse
@@ -17,7 +20,10 @@ def main(argv=None) -> int:
     p.add_argument("bundle")
     p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
     p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for subscribers to acknowledge")
-    p.add_argument("--expect", type=int, default=1, help="wait until this many subscribers are matched")
+    p.add_argument("--expect", type=int, default=1, help="wait until this many subscribers are matched "
+                   "(--weights: on each agent's topic; default 1, the agent)")
+    p.add_argument("--weights", action="store_true", help="send each agent its manifest + safetensors file over "
+                   "the graph instead of the bundle's path")
     args = p.parse_args(argv)
     try:
         m = bundles.read_manifest(args.bundle)
@@ -27,6 +33,8 @@ def main(argv=None) -> int:
         print(f"moma-announce: error: {e}", file=sys.stderr)
         return 2
     path = Path(args.bundle).resolve()
+    if args.weights:
+        return send_weights(args, path)
     topic = graph.bundle_topic(args.namespace)
     count, acked = graph.publish_latched(String, topic, String(data=str(path)), args.expect, args.wait)
     if count < args.expect:
@@ -34,6 +42,21 @@ def main(argv=None) -> int:
         return 1
     print(f"announced {path} to {count} subscriber(s){'' if acked else ' (not all acknowledged)'}")
     return 0 if acked and count >= args.expect else 1
+
+def send_weights(args, path: Path) -> int:
+    from moma_common import weights
+    from moma_interfaces.msg import PolicyWeights
+
+    msgs = weights.messages(path)
+    topics = [graph.weights_topic(args.namespace, m.agent) for m in msgs]
+    results = graph.publish_latched_each(PolicyWeights, list(zip(topics, msgs)), args.expect, args.wait)
+    missing = [(t, c) for t, (c, _) in zip(topics, results) if c < args.expect]
+    for t, c in missing:
+        print(graph.no_subscriber_message("moma-announce", t, args.expect, c, args.wait), file=sys.stderr)
+    acked = all(a for _, a in results)
+    print(f"sent {len(msgs)} agents' weights from {path}{'' if acked else ' (not all acknowledged)'}")
+    return 0 if acked and not missing else 1
+
 
 if __name__ == "__main__":
     raise SystemExit(main())

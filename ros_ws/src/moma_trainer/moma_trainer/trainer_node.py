@@ -21,7 +21,8 @@ from moma_ac.algos import make_config
 from moma_ac.errors import MomaError
 from moma_ac.metrics import NAMES, summary_line
 from moma_ac.training import RunConfig, Trainer
-from moma_common import graph
+from moma_common import graph, weights
+from moma_interfaces.msg import PolicyWeights
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, check_parameters
@@ -41,6 +42,8 @@ class TrainerNode(Node):
         learning_starts = p("learning_starts", 25_000, "random-action steps before updates", low=0)
         self.export_mode = p("export", "each_eval", "each_eval or end")
         self.linger_s = p("announce_linger_s", 3.0, "seconds the latched bundle stays up after training", low=0.0)
+        send_weights = p("send_weights", False, "also send each agent its exported weights over the graph "
+                         "(agent_<i>/policy_weights), for policy nodes on hosts without this run directory")
         ns = graph.RELATIVE
         if self.export_mode not in ("each_eval", "end"):
             raise StartupError(f"export must be 'each_eval' or 'end', got {self.export_mode!r}")
@@ -50,6 +53,8 @@ class TrainerNode(Node):
         except MomaError as e:
             raise StartupError(str(e)) from None
         self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
+        self.weights_pubs = [self.create_publisher(PolicyWeights, graph.weights_topic(ns, i), graph.LATCHED)
+                             for i in range(self.trainer.spec.n_agents)] if send_weights else []
         self.progress_pub = self.create_publisher(String, graph.topic(ns, "training_progress"), 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.counters = Counters(graph.status_name(self))
@@ -90,6 +95,8 @@ class TrainerNode(Node):
         if self.export_mode == "each_eval" or final:
             path = self.export(row)
             self.bundle_pub.publish(String(data=str(path)))
+            for pub, msg in zip(self.weights_pubs, weights.messages(path)):  # latched, each on its agent's topic
+                pub.publish(msg)
             self.get_logger().info(f"step {row['step']}: {summary_line(row)}; announced {path}")
 
 
