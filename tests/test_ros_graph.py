@@ -108,7 +108,7 @@ def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
         assert f"/moma/agent_{i}/observation" in subs
         assert not any("observation" in t and f"agent_{i}/" not in t for t in subs), subs
         assert subs <= {f"/moma/agent_{i}/observation", "/moma/active_preference", "/moma/policy_bundle",
-                        "/parameter_events"}, subs
+                        f"/moma/agent_{i}/policy_weights", "/parameter_events"}, subs
         assert {t for t in pubs if "agent_" in t} == {f"/moma/agent_{i}/action"}
 
 

@@ -98,5 +98,6 @@ def test_trainer_node_sends_each_exported_bundle_as_weights(ros, actor_and_bundl
     assert trainer.wait(timeout=180) == 0, procs.log("trainer")
     final = sorted((out / "bundles").iterdir())[-1]
     sha = json.loads((final / "manifest.json").read_text())["agents"][1]["sha256"]
-    lis.wait_for(lambda: lis.diag.get("agent_1_policy", {}).get("bundle") == f"weights {sha[:12]} from {final}", 20,
-                 "agent 1 on the final export's weights")
+    # (the same weights exported twice are not swapped twice: the source may name the first export)
+    lis.wait_for(lambda: lis.diag.get("agent_1_policy", {}).get("bundle", "").startswith(f"weights {sha[:12]} from "),
+                 20, "agent 1 on the final export's weights")
