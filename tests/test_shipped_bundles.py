@@ -43,10 +43,13 @@ def test_ros_stack_on_shipped_bundle_moves_the_trade_off(tmp_path):
     try:
         returns = {}
         for omega in ((1.0, 0.0), (0.0, 1.0)):
+            n = len(lis.episodes)
+            # the sim first, and its episode topic seen by the listener before the agents start: once they
+            # answer, 2 x 300 lockstep steps can end (and the sim exit) sooner than a late discovery
+            sim = procs.start(f"sim_{omega[0]}", sim_cmd(episodes=2, max_episode_steps=300, seed=1, preference=list(omega)))
+            lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
             for i in range(2):
                 procs.start(f"agent_{i}_{omega[0]}", policy_cmd(bundle, i, initial_preference=list(omega)))
-            sim = procs.start(f"sim_{omega[0]}", sim_cmd(episodes=2, max_episode_steps=300, seed=1, preference=list(omega)))
-            n = len(lis.episodes)
             lis.wait_for(lambda: len(lis.episodes) == n + 2, 120, f"2 episodes with omega {omega}")
             assert sim.wait(timeout=30) == 0
             for i in range(2):
