@@ -32,8 +32,14 @@ def test_ramp_walks_omega_in_steps_and_each_step_switches_all_agents_together(ro
     with lis.cond:
         answers = [last_answer_per_stamp(lis.actions[i]) for i in range(2)]
     common = sorted(set(answers[0]) & set(answers[1]))
-    # the same-step rule held at every step of the ramp: the answers the sim stepped with carry one omega
-    assert all(answers[0][s] == answers[1][s] for s in common[:-1])
+    # the same-step rule held at every step of the ramp: the sim never stepped the team with mixed omegas, and the
+    # answers seen differ only at stamps where an answer came after its deadline (the sim stepped without it)
+    lis.diag.pop("sim/agent_0", None)
+    lis.wait_for(lambda: "sim/agent_0" in lis.diag and "sim/agent_1" in lis.diag, 10, "fresh sim diagnostics")
+    sim_diag = [lis.diag[f"sim/agent_{i}"] for i in range(2)]
+    assert all(int(d.get("preference_disagreements", 0)) == 0 for d in sim_diag), sim_diag
+    misses = sum(int(d.get("deadline_misses", 0)) for d in sim_diag)
+    assert sum(answers[0][s] != answers[1][s] for s in common[:-1]) <= misses
     seen = [answers[0][s] for s in common]
     distinct = [w for k, w in enumerate(seen) if k == 0 or w != seen[k - 1]]
     assert distinct[0] == tuple(np.float32([0.9, 0.1]).tolist()) and distinct[-1] == target
