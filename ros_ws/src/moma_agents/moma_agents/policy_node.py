@@ -194,10 +194,14 @@ class PolicyNode(Node):
             self.counters.count("rejected_bundles")
             self.get_logger().error(f"bundle {msg.data!r} refused: {reason}; keeping {self.bundle_path!r}")
             return
-        self._set_policy(new, new_step)
-        self.step_fn, self.bundle_path = new_step, msg.data
-        self.counters.count("bundle_swaps")
-        self.get_logger().info(f"switched to bundle {msg.data!r}")
+        self._switch(new, new_step, msg.data, "bundle_swaps")
+
+    def _switch(self, new: bundles.AgentPolicy, step_fn, label: str, counter: str) -> None:
+        """The one hot-swap path (a bundle path or weights over the graph): atomic, counted, logged."""
+        self._set_policy(new, step_fn)
+        self.step_fn, self.bundle_path = step_fn, label
+        self.counters.count(counter)
+        self.get_logger().info(f"switched to {label!r}")
 
     def _cached(self, path: str, policy: bundles.AgentPolicy) -> tuple[str, bundles.AgentPolicy]:
         """The weights_cache's bundle when it holds a verified, compatible one for this agent (a restart
@@ -237,10 +241,7 @@ class PolicyNode(Node):
             self.counters.count("rejected_weights")
             self.get_logger().error(f"policy weights from {source!r} refused: {reason}; keeping {self.bundle_path!r}")
             return
-        self._set_policy(new, new.step)
-        self.step_fn, self.bundle_path = new.step, f"weights {msg.sha256[:12]} from {source}"
-        self.counters.count("weights_swaps")
-        self.get_logger().info(f"switched to weights {msg.sha256[:12]} from {source!r}")
+        self._switch(new, new.step, f"weights {msg.sha256[:12]} from {source}", "weights_swaps")
         if self.weights_cache:
             self._write_cache(m, data)
 
