@@ -89,3 +89,26 @@ def test_band_is_the_t_interval_of_the_mean():
     assert m == pytest.approx([2.0, 3.0])
     assert half == pytest.approx(stats.t.ppf(0.975, 2) * vals.std(0, ddof=1) / np.sqrt(3))
     assert mean_band(vals[:1])[1] == pytest.approx([0.0, 0.0])
+
+
+def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path):
+    """A record rebuilt from committed results (done.json "recovered", final row without its front, no
+    overestimation samples): its final metrics enter the tables and t-tests, the report names it, and the front
+    figures are drawn from the other seeds."""
+    root = tmp_path / "study"
+    write_runs(root, {})
+    d = root / TASK / "ind-td3" / "seed_3"
+    d.mkdir()
+    (d / "metrics.json").write_text(json.dumps([{"step": 2000, "episode": 2, "eum": 900.0, "eu_cs": 950.0,
+                                                  "consistency": 0.9, "hv": 2.8e6, "cardinality": 4, "sparsity": 1e4,
+                                                  "wall_s": 7.0}]))
+    (d / "done.json").write_text(json.dumps({"recovered": "final row from abc123:summary.csv"}))
+    res = run_cli("moma-report", root, "--out", root / "report")
+    assert res.returncode == 0, res.stderr
+    with open(root / "report" / "summary.csv") as f:
+        ind = next(r for r in csv.DictReader(f) if r["algo"] == "ind-td3")
+    assert int(ind["seeds"]) == 4
+    assert float(ind["eum_mean"]) == pytest.approx(np.mean(FINAL["ind-td3"]["eum"] + [900.0]))
+    md = (root / "report" / "report.md").read_text()
+    assert "- HalfCheetah-2x3 ind-td3 seed 3: final row from abc123:summary.csv" in md
+    assert (root / "report" / "fronts_HalfCheetah-2x3_ind-td3.png").is_file()

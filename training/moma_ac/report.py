@@ -37,10 +37,17 @@ def load_runs(root: str | Path) -> list[dict]:
             over = seed_dir / "overestimation.json"
             runs.append({"task": seed_dir.parent.parent.name, "algo": seed_dir.parent.name,
                          "seed": int(seed_dir.name.split("_")[1]), "rows": rows, "done": (seed_dir / "done.json").is_file(),
+                         "recovered": _recovered(seed_dir),
                          "overestimation": json.loads(over.read_text()) if over.is_file() else None})
     if not runs:
         raise MomaError(f"no runs with metrics under {str(root)!r} (expected <task>/<algo>/seed_<k>/metrics.json)")
     return runs
+
+
+def _recovered(seed_dir: Path) -> str | None:
+    """What a rebuilt run record says it holds (done.json "recovered"), None for a run written by training."""
+    done = seed_dir / "done.json"
+    return json.loads(done.read_text()).get("recovered") if done.is_file() else None
 
 
 def final(run: dict, key: str) -> float:
@@ -256,6 +263,7 @@ def plot_fronts(runs, out: Path) -> list[Path]:
     """Per task: each method's front of all seeds together; per method: every seed's own final front."""
     plt = pyplot()
     paths = []
+    runs = [r for r in runs if "front" in r["rows"][-1]]  # a recovered record may have lost its final front
     for task in sorted({r["task"] for r in runs}):
         algos = sorted({r["algo"] for r in runs if r["task"] == task})
         overall = [(np.array([p for r in runs if r["task"] == task and r["algo"] == algo for p in r["rows"][-1]["front"]]),
@@ -277,6 +285,11 @@ def write_report(root: str | Path, out: str | Path | None = None) -> dict:
     atomic_write_text(out / "summary.csv", to_csv(summary))
     atomic_write_text(out / "welch.csv", to_csv(tests) if tests else "comparison\n")
     atomic_write_text(out / "claims.csv", to_csv(claims + errors) if claims or errors else "claim\n")
-    atomic_write_text(out / "report.md", markdown(summary, tests, claims, errors))
+    recovered = [f"- {r['task']} {r['algo']} seed {r['seed']}: {r['recovered']}" for r in runs if r["recovered"]]
+    text = markdown(summary, tests, claims, errors)
+    if recovered:
+        text += "\n## Recovered run records\n\nRebuilt from committed results after their own files were lost " \
+                "(final metrics exact; fronts of these runs are missing from the front figures):\n\n" + "\n".join(recovered) + "\n"
+    atomic_write_text(out / "report.md", text)
     pngs = plot_curves(runs, out) + plot_fronts(runs, out)
     return {"summary": summary, "welch": tests, "claims": claims, "utility_errors": errors, "pngs": pngs, "dir": out}
