@@ -112,3 +112,14 @@ def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path)
     md = (root / "report" / "report.md").read_text()
     assert "- HalfCheetah-2x3 ind-td3 seed 3: final row from abc123:summary.csv" in md
     assert (root / "report" / "fronts_HalfCheetah-2x3_ind-td3.png").is_file()
+
+
+def test_the_studys_collected_runs_are_not_ignored_by_git():
+    """results/paper-study/run.sh collect copies finished runs there for committing (a `runs/` pattern in
+    .gitignore once matched it too, and three finished runs' records never reached git)."""
+    import subprocess
+    from conftest import REPO
+    r = subprocess.run(["git", "check-ignore", "-q", "results/paper-study/runs/HalfCheetah-2x3/moma-td3/seed_1/metrics.json"],
+                       cwd=REPO, capture_output=True)
+    assert r.returncode == 1, "git ignores results/paper-study/runs/"
+    assert subprocess.run(["git", "check-ignore", "-q", "runs/paper-study/x"], cwd=REPO).returncode == 0
