@@ -151,6 +151,22 @@ class Listener:
                 client.remove_pending_request(fut)
         raise AssertionError(f"no answer from {service} after {attempts} calls")
 
+    def lifecycle_state(self, node: str) -> str:
+        from lifecycle_msgs.srv import GetState
+        return self.call(GetState, f"{node}/get_state", GetState.Request()).current_state.label
+
+    def change_state(self, node: str, label: str, timeout: float = 30.0) -> bool:
+        """One lifecycle transition (not idempotent: asked once, after a get_state has warmed the service's
+        reply path); True when the node reports success."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+        self.lifecycle_state(node)
+        client = self.node.create_client(ChangeState, f"{node}/change_state")
+        assert client.wait_for_service(timeout_sec=20), f"no service {node}/change_state"
+        fut = client.call_async(ChangeState.Request(transition=Transition(label=label)))
+        self.wait_for(lambda: fut.done(), timeout, f"{node}'s answer to {label}")
+        return fut.result().success
+
     def _matched(self, pub, what: str, timeout: float = 30.0):
         """Wait (bounded) until `pub` has a subscriber: the owner's `preference` subscription is volatile, so a
         message published before discovery matched it is lost (moma-pref waits the same way: --expect)."""

@@ -3,6 +3,12 @@
 Sees only its own observation topic, the active preference (from its owner, the sim) and its own bundle file (manifest.json +
 agent_<i>.safetensors). Answers each observation (moma_interfaces/AgentObservation) with an AgentAction: the
 observation's stamp and sim_run, the omega it acted with (`preference`) and the normalised control.
+
+A managed (lifecycle) node, the ROS 2 convention for deployable nodes: configure = load and verify the bundle
+and subscribe (omega, swaps and weights are followed from then on); activate = answer observations; deactivate =
+stop answering (the sim applies its missing-answer rule); cleanup = drop the policy and its topics; shutdown =
+exit. `autostart` (default true) configures and activates at start-up, so `python -m moma_agents.policy_node`
+runs as a plain node; `moma-stack` starts its agents with autostart false and drives the transitions.
 """
 from __future__ import annotations
 
@@ -15,7 +21,8 @@ import numpy as np
 import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.task import Future
 from std_msgs.msg import Float32MultiArray, Float64MultiArray, String
 
 from moma_interfaces.msg import AgentAction, AgentObservation, PolicyWeights
@@ -25,7 +32,7 @@ from moma_ac.errors import MomaError
 from moma_ac.joint_state import ObservationDecoder, to_float64_field
 from moma_ac.preferences import check_region, check_region_bounds, validate
 from moma_common import graph
-from moma_common.diagnostics import STALE, Counters, diagnostic_array
+from moma_common.diagnostics import ERROR, STALE, WARN, Counters, diagnostic_array
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
@@ -41,78 +48,156 @@ def compatible(new: bundles.AgentPolicy, old: bundles.AgentPolicy) -> str:
     return ""
 
 
-class PolicyNode(Node):
+class PolicyNode(LifecycleNode):
     def __init__(self):
         # /moma/agent_<i>_policy when started by moma-stack (-r __node:=agent_<i>_policy); -r __ns:= moves it
         super().__init__("policy", namespace=graph.DEFAULT_NAMESPACE)
         p = functools.partial(declare, self)
-        path = p("bundle", "", "path of the policy bundle loaded at start-up (hot swaps: the policy_bundle topic)")
+        self.path = p("bundle", "", "path of the policy bundle loaded by configure (hot swaps: the policy_bundle "
+                      "and agent_<i>/policy_weights topics)")
         self.index = p("agent", -1, "this node's agent index in the bundle", low=-1)
-        initial = list(p("initial_preference", [0.0], "omega until the first active_preference arrives "
-                         "([0.0] = uniform)"))
-        task = p("task", "", "optional: refuse a bundle trained for another task")
-        command_topic = p("command_topic", "", "also publish ros2_control's convention: std_msgs/Float64MultiArray "
-                          "of command_gains x control on this topic, e.g. agent_0_effort_controller/commands "
-                          "('' = off)")
-        gains = list(p("command_gains", [1.0], "per actuated joint (or one for all): the factor from normalised "
-                       "control to the controller's command, e.g. the MuJoCo gear for N.m", ))
+        self.initial = list(p("initial_preference", [0.0], "omega until the first active_preference arrives "
+                              "([0.0] = uniform)"))
+        self.task = p("task", "", "optional: refuse a bundle trained for another task")
+        self.command_topic = p("command_topic", "", "also publish ros2_control's convention: "
+                               "std_msgs/Float64MultiArray of command_gains x control on this topic, e.g. "
+                               "agent_0_effort_controller/commands ('' = off)")
+        self.gains = list(p("command_gains", [1.0], "per actuated joint (or one for all): the factor from "
+                            "normalised control to the controller's command, e.g. the MuJoCo gear for N.m", ))
         self.backend = p("backend", "numpy", "per-message forward pass: numpy (AgentPolicy.step) or onnxruntime "
                          "(the bundle's agent_<i>.onnx, written by moma-export --onnx)")
         self.omega_min = list(p("omega_min", [0.0], "refuse an omega with any omega_i below this (1 value = every "
                                 "objective; e.g. the trained range)"))
         self.omega_max = list(p("omega_max", [1.0], "refuse an omega with any omega_i above this (1 or d values)"))
         self.weights_cache = p("weights_cache", "", "directory where weights received over the graph are kept (a "
-                               "one-agent bundle); at start-up they are loaded instead of `bundle` ('' = off)")
-        stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods without an "
-                          "observation", low=1)
-        ns = graph.RELATIVE
-        if not path:
-            raise StartupError("parameter 'bundle' (path of a policy bundle) is required")
-        if self.index < 0:
-            raise StartupError("parameter 'agent' (this node's agent index) is required")
+                               "one-agent bundle); configure loads them instead of `bundle` ('' = off)")
+        self.stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods "
+                               "without an observation", low=1)
+        autostart = p("autostart", True, "configure and activate at start-up (false: wait for the lifecycle "
+                      "transitions, e.g. from moma-stack or `ros2 lifecycle set`)")
         torch.set_num_threads(1)  # torch only loads the bundle here (the per-message step is numpy): no thread pool
-        if self.backend not in ("numpy", "onnxruntime"):
-            raise StartupError(f"backend must be 'numpy' or 'onnxruntime', got {self.backend!r}")
-        try:
-            self.policy = bundles.load_agent(path, self.index, task_id=task or None)
-            path, self.policy = self._cached(path, self.policy)
-            d = self.policy.omega_dim
-            self.omega = validate(initial, d) if initial != [0.0] else np.full(d, 1.0 / d)
-            check_region_bounds(self.omega_min, self.omega_max, d)
-            check_region(self.omega, self.omega_min, self.omega_max)
-        except MomaError as e:
-            raise StartupError(f"agent {self.index}: {e}") from None
-        self.bundle_path = path
-        try:
-            self.step_fn = self._step_fn(path, self.policy)
-        except MomaError as e:
-            raise StartupError(f"agent {self.index}: {e}") from None
-        self.stale_after_s = stale_periods * float(self.policy.manifest["control_dt"])
-        self.last_observation = None  # steady time of the latest observation
-        self._set_policy(self.policy, self.step_fn)
         self.counters = Counters(graph.status_name(self))
-        self.last_stamp = -1
-        self.sim_run = ""  # the sim process's run id of the latest observation
-        self.pub = self.create_publisher(AgentAction, graph.action_topic(ns, self.index), graph.LOCKSTEP)
-        self.command_pub = None
-        if command_topic:
-            n_act = self.policy.spec.act_dim
-            if len(gains) not in (1, n_act) or not all(np.isfinite(gains)):
-                raise StartupError(f"command_gains: {len(gains)} values; give 1 or {n_act} finite values")
-            self.command_gains = np.broadcast_to(np.asarray(gains, dtype=np.float64), (n_act,)).copy()
-            self.command_msg = Float64MultiArray()
-            self.command_pub = self.create_publisher(Float64MultiArray, command_topic, graph.LOCKSTEP)
-        self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
-                                 graph.LOCKSTEP)
-        # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
-        self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED)
-        self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED)
-        # this agent's own weights, for hosts that do not share the bundle's files (no other agent's reach it)
-        self.create_subscription(PolicyWeights, graph.weights_topic(ns, self.index), self.on_weights, graph.LATCHED)
+        self.done = Future()  # completed by the shutdown transition: the process exits
+        self.policy = None  # set by configure
+        self.answering = False  # active
+        self.configure_error = ""
+        self.topics = []  # what configure created and cleanup destroys
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(1.0, self.publish_diagnostics, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from {path}, "
-                               f"omega {self.omega.round(4).tolist()}")
+        self._rclpy_change_state = self._service_change_state.callback
+        self._service_change_state.callback = self.on_change_state
+        self.starting = autostart  # a failed configure then exits 2 with one line (run_node's), not two
+        if autostart:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise StartupError(self.configure_error)
+            self.trigger_activate()
+        self.starting = False
+
+    @property
+    def state(self) -> str:
+        return self._state_machine.current_state[1]
+
+    def on_change_state(self, request, response):
+        """rclpy's own ~/change_state handler raises on a transition the current state does not have (e.g.
+        activate while unconfigured), which kills the node (rclpy 7.1): refuse it, count it, keep running."""
+        t = request.transition
+        have = self._state_machine.available_transitions
+        if not any((t.label and t.label == label) or (not t.label and t.id == tid) for tid, label, *_ in have):
+            self.counters.count("rejected_transitions")
+            self.get_logger().warn(f"transition {t.label or t.id} refused: not available in state {self.state} "
+                                   f"(available: {', '.join(label for _, label, *_ in have)})")
+            response.success = False
+            return response
+        return self._rclpy_change_state(request, response)
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._load()
+        except MomaError as e:
+            self.configure_error = f"agent {self.index}: {e}"
+            self.counters.count("failed_configures")
+            if not self.starting:
+                self.get_logger().error(f"configure failed: {self.configure_error}")
+            return TransitionCallbackReturn.FAILURE
+        self.configure_error = ""
+        self._create_topics()
+        self.get_logger().info(f"agent {self.index} ({', '.join(self.policy.spec.actuated_joints)}) from "
+                               f"{self.bundle_path}, omega {self.omega.round(4).tolist()}: configured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.answering = True
+        self.get_logger().info("active: answering observations")
+        return super().on_activate(state)  # enables the lifecycle publishers
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.answering = False
+        self.get_logger().info("inactive: not answering (the sim applies its missing-answer rule)")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_topics()
+        self.get_logger().info("cleaned up: unconfigured")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.answering = False
+        self._destroy_topics()
+        self.get_logger().info("shut down: exiting")
+        if not self.done.done():
+            self.done.set_result(0)
+        return TransitionCallbackReturn.SUCCESS
+
+    def _load(self) -> None:
+        """Read and verify everything configure needs (parameters, bundle, cache, omega); raises MomaError."""
+        if not self.path:
+            raise MomaError("parameter 'bundle' (path of a policy bundle) is required")
+        if self.index < 0:
+            raise MomaError("parameter 'agent' (this node's agent index) is required")
+        if self.backend not in ("numpy", "onnxruntime"):
+            raise MomaError(f"backend must be 'numpy' or 'onnxruntime', got {self.backend!r}")
+        policy = bundles.load_agent(self.path, self.index, task_id=self.task or None)
+        path, policy = self._cached(self.path, policy)
+        d = policy.omega_dim
+        omega = validate(self.initial, d) if self.initial != [0.0] else np.full(d, 1.0 / d)
+        check_region_bounds(self.omega_min, self.omega_max, d)
+        check_region(omega, self.omega_min, self.omega_max)
+        n_act = policy.spec.act_dim
+        if self.command_topic and (len(self.gains) not in (1, n_act) or not all(np.isfinite(self.gains))):
+            raise MomaError(f"command_gains: {len(self.gains)} values; give 1 or {n_act} finite values")
+        step_fn = self._step_fn(path, policy)
+        self.omega, self.bundle_path = omega, path
+        self.stale_after_s = self.stale_periods * float(policy.manifest["control_dt"])
+        self.last_observation = None  # steady time of the latest observation
+        self.last_stamp, self.sim_run = -1, ""  # the sim process's run id of the latest observation
+        self._set_policy(policy, step_fn)
+        self.command_gains = np.broadcast_to(np.asarray(self.gains, dtype=np.float64), (n_act,)).copy()
+
+    def _create_topics(self) -> None:
+        ns = graph.RELATIVE
+        self.pub = self.create_lifecycle_publisher(AgentAction, graph.action_topic(ns, self.index), graph.LOCKSTEP)
+        self.command_pub = None
+        if self.command_topic:
+            self.command_msg = Float64MultiArray()
+            self.command_pub = self.create_lifecycle_publisher(Float64MultiArray, self.command_topic, graph.LOCKSTEP)
+        self.topics = [
+            self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
+                                     graph.LOCKSTEP),
+            # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
+            self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference,
+                                     graph.LATCHED),
+            self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED),
+            # this agent's own weights, for hosts that do not share the bundle's files (no other agent's reach it)
+            self.create_subscription(PolicyWeights, graph.weights_topic(ns, self.index), self.on_weights,
+                                     graph.LATCHED)]
+
+    def _destroy_topics(self) -> None:
+        for sub in self.topics:
+            self.destroy_subscription(sub)
+        for pub in (getattr(self, "pub", None), getattr(self, "command_pub", None)):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        self.topics, self.pub, self.command_pub, self.policy, self.active = [], None, None, None, None
 
     def _step_fn(self, path, policy: bundles.AgentPolicy):
         """(padded clipped observation, omega) -> action, by the configured backend."""
@@ -134,6 +219,9 @@ class PolicyNode(Node):
 
     def on_observation(self, msg: AgentObservation) -> None:
         self.last_observation = time.monotonic()
+        if not self.answering:  # configured, not active
+            self.counters.count("unanswered_inactive")
+            return
         stamp = graph.stamp_to_ns(msg.header.stamp)
         if msg.sim_run != self.sim_run:  # another sim process (restarted): its stamps start again; a
             self.sim_run, self.last_stamp = msg.sim_run, -1  # dead one's late message then cannot block it
@@ -199,7 +287,7 @@ class PolicyNode(Node):
     def _switch(self, new: bundles.AgentPolicy, step_fn, label: str, counter: str) -> None:
         """The one hot-swap path (a bundle path or weights over the graph): atomic, counted, logged."""
         self._set_policy(new, step_fn)
-        self.step_fn, self.bundle_path = step_fn, label
+        self.bundle_path = label
         self.counters.count(counter)
         self.get_logger().info(f"switched to {label!r}")
 
@@ -260,15 +348,23 @@ class PolicyNode(Node):
             self.get_logger().error(f"weights_cache {self.weights_cache!r}: {e}")
 
     def publish_diagnostics(self) -> None:
-        """STALE while no observation arrived for stale_periods control periods (sim paused, gone, or not
-        reaching this host); else WARN for messages rejected in the last diagnostics.WINDOW_S s; else OK."""
+        """ERROR while configure failed; WARN while unconfigured or inactive (lifecycle); STALE while active and
+        no observation arrived for stale_periods control periods (sim paused, gone, or not reaching this
+        host); else WARN for messages rejected in the last diagnostics.WINDOW_S s; else OK."""
         self.counters.tick()
-        extra = {"bundle": self.bundle_path, "omega": self.omega.round(6).tolist(), "last_stamp_ns": self.last_stamp}
+        extra = {"lifecycle": self.state}
         level = message = None
-        silent = time.monotonic() - self.last_observation if self.last_observation is not None else None
-        if silent is None or silent > self.stale_after_s:
-            level = STALE
-            message = "no observation yet" if silent is None else f"no observation for {silent:.1f} s"
+        if self.policy is None:
+            level, message = (ERROR, f"configure failed: {self.configure_error}") if self.configure_error else \
+                (WARN, f"{self.state}: no policy loaded")
+        else:
+            extra |= {"bundle": self.bundle_path, "omega": self.omega.round(6).tolist(), "last_stamp_ns": self.last_stamp}
+            silent = time.monotonic() - self.last_observation if self.last_observation is not None else None
+            if not self.answering:
+                level, message = WARN, f"{self.state}: not answering"
+            elif silent is None or silent > self.stale_after_s:
+                level = STALE
+                message = "no observation yet" if silent is None else f"no observation for {silent:.1f} s"
         self.diag_pub.publish(diagnostic_array(self, [self.counters.status(extra, level, message)]))
 
 

@@ -1,7 +1,11 @@
 """moma-stack up: one sim process and one policy process per agent, logs forwarded with prefixes.
 
 Shuts everything down on Ctrl-C or when any process dies; the exit code says which:
-0 = the sim finished its episodes, 3 = the sim died, 10 + i = agent i died, 130 = interrupted.
+0 = the sim finished its episodes, 3 = the sim died, 10 + i = agent i died or failed its configure/activate,
+130 = interrupted.
+
+The policy nodes are managed (lifecycle) nodes: the launcher configures every agent (load and verify its
+bundle), then activates every agent (start answering), and on stop shuts them down (moma_bringup.lifecycle).
 
 Across machines each host starts its share with `--only` (`sim`, `agents`, `agent:1,2`); parameters come
 from flags and from a ROS 2 YAML file (`--params-file`, as `ros2 run ... --ros-args --params-file`): the
@@ -20,6 +24,7 @@ import time
 from moma_ac import bundle as bundles
 from moma_ac.errors import MomaError
 from moma_bringup import defaults
+from moma_bringup.lifecycle import Driver
 from moma_common import graph
 
 
@@ -83,7 +88,8 @@ def commands(args, n_agents: int, task: str) -> list[tuple[str, list[str]]]:
     cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace, pf)])] \
         if start_sim else []
     for i in agents:
-        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": task}
+        # managed nodes: the launcher configures and activates them (bring_up), not they themselves
+        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": task, "autostart": False}
         if args.preference:
             params["initial_preference"] = args.preference
         cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node",
@@ -126,14 +132,22 @@ def up(args) -> int:
     # interpreter dies at once and the nodes, in their own sessions, keep running
     for sig in STOP_SIGNALS:
         signal.signal(sig, _interrupt)
-    procs = []
+    procs, forwarders = [], []
     for name, cmd in cmds:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 start_new_session=True)
-        threading.Thread(target=forward, args=(name, proc.stdout), daemon=True).start()
+        forwarders.append(threading.Thread(target=forward, args=(name, proc.stdout), daemon=True))
+        forwarders[-1].start()
         procs.append((name, proc))
         print(f"[stack] started {name} (pid {proc.pid})", flush=True)
+    driver = None
     try:
+        agents = [name for name, _ in procs if name.startswith("agent_")]
+        if agents:
+            driver = Driver([graph.policy_node_name(int(a.split("_")[1])) for a in agents], args.namespace)
+            code = bring_up(driver, procs)
+            if code:
+                return code
         return wait_for_exit(procs)
     except KeyboardInterrupt:
         print("[stack] interrupted; stopping", flush=True)
@@ -141,7 +155,42 @@ def up(args) -> int:
             signal.signal(sig, signal.SIG_IGN)
         return 130
     finally:
+        if driver is not None:  # the shutdown transition: each agent stops answering and exits by itself
+            driver.transition([n for n in driver.clients], "shutdown", timeout=3.0)
+            driver.close()
         stop(procs)
+        for t in forwarders:  # the nodes' last lines (their shutdown) are printed before the launcher exits
+            t.join(timeout=2.0)
+
+
+def bring_up(driver: Driver, procs) -> int:
+    """Configure every agent, then activate every agent; 0, or the exit code naming the first that failed
+    (its own log line, forwarded above, says why)."""
+    alive = lambda: all(p.poll() is None for _, p in procs)
+    names = list(driver.clients)
+    missing = driver.wait_for_services(LIFECYCLE_WAIT_S, alive)
+    if not alive():
+        return wait_for_exit(procs)
+    if missing:
+        print(f"[stack] no lifecycle services from {', '.join(missing)} after {LIFECYCLE_WAIT_S:.0f} s; stopping",
+              flush=True)
+        return agent_exit_code(missing[0])
+    for label in ("configure", "activate"):
+        failed = driver.transition(names, label, alive=alive)
+        if not alive():
+            return wait_for_exit(procs)
+        if failed:
+            print(f"[stack] {failed[0]}: {label} failed (its log says why); stopping the stack", flush=True)
+            return agent_exit_code(failed[0])
+    print(f"[stack] {', '.join(names)} configured and active", flush=True)
+    return 0
+
+
+LIFECYCLE_WAIT_S = 60.0  # an agent's start-up (importing torch, rclpy) takes seconds on a loaded machine
+
+
+def agent_exit_code(node_name: str) -> int:
+    return 10 + int(node_name.split("_")[1])
 
 
 # SIGINT explicitly too: a stack started as a script's background job inherits SIGINT ignored
@@ -163,7 +212,7 @@ def wait_for_exit(procs) -> int:
                 print("[stack] sim finished its episodes; stopping", flush=True)
                 return 0
             print(f"[stack] {name} (pid {proc.pid}) exited with code {rc}; stopping the stack", flush=True)
-            return 3 if name == "sim" else 10 + int(name.split("_")[1])
+            return 3 if name == "sim" else agent_exit_code(name)
         time.sleep(0.1)
 
 
