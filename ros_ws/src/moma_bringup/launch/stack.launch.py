@@ -2,7 +2,9 @@
 [namespace:=/moma]
 
 For a full ROS 2 Jazzy install; same defaults and node names as `moma-stack up` (moma_bringup.defaults,
-moma_common.graph). The whole graph shuts down when the sim exits (its episodes done, or a crash)."""
+moma_common.graph). The whole graph shuts down when the sim exits (its episodes done, or a crash). The policy
+nodes autostart (configure + activate at start-up); for a managed bring-up start them with autostart:=false and
+drive them with a lifecycle manager (nav2_lifecycle_manager, `ros2 lifecycle set`), as moma-stack does."""
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
