@@ -4,6 +4,7 @@ import os
 import subprocess
 import uuid
 
+import numpy as np
 import pytest
 
 from ros_graph import Processes, fresh_domain_id, policy_cmd, sim_cmd
@@ -52,5 +53,56 @@ def test_episode_completes_across_network_namespaces(two_hosts, actor_and_bundle
         # the sim steps only once every agent has answered: exit 0 means the episode ran over the veth
         assert sim.wait(timeout=120) == 0, procs.log("sim")
         assert "episode 0: return" in procs.log("sim") and "in 50 steps" in procs.log("sim")
+    finally:
+        procs.close()
+
+
+def test_weights_swap_reaches_agents_on_another_host_without_the_bundles_files(two_hosts, actor_and_bundle,
+                                                                               second_bundle, tmp_path):
+    """Issue 17's must-show: the agents run in their own network namespace and their own working directory,
+    which holds only the bundle they started with; the trainer's host deletes the new bundle's files before it
+    sends them, and the agents still swap: a lockstep episode then returns what an offline evaluation of the new
+    bundle returns (and not what the old one returns)."""
+    import json
+    import shutil
+
+    from conftest import offline_returns
+    from ros_graph import PY, REPO
+    sim_ns, agent_ns = two_hosts
+    _, first = actor_and_bundle
+    agent_host, trainer_host = tmp_path / "agent_host", tmp_path / "trainer_host"
+    agent_host.mkdir()
+    shutil.copytree(first, agent_host / "bundle")
+    shutil.copytree(second_bundle, trainer_host / "bundle")  # the trainer's export, deleted before it is sent
+    reference = tmp_path / "reference"  # the test's own copy, for the offline check; given to no node
+    shutil.copytree(second_bundle, reference)
+    shutil.rmtree(second_bundle)
+    procs = Processes(fresh_domain_id(), tmp_path)
+    procs.env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE")
+    procs.env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    omega, seed, steps = [0.3, 0.7], 5, 60
+    try:
+        procs.start("sim", sim_cmd(episodes=1, max_episode_steps=steps, seed=seed, preference=omega, paused=True),
+                    prefix=["ip", "netns", "exec", sim_ns])
+        for i in range(2):  # started from their own directory, with a relative bundle path
+            procs.start(f"agent_{i}", ["sh", "-c", f'cd "{agent_host}" && exec "$0" "$@"',
+                                       *policy_cmd("bundle", i, weights_cache=f"cache_{i}")],
+                        prefix=["ip", "netns", "exec", agent_ns])
+        out = tmp_path / "result.json"
+        host = procs.start("trainer_host", [PY, str(REPO / "tests" / "netns_trainer_host.py"), "--bundle",
+                                            str(trainer_host / "bundle"), "--agents", "2", "--out", str(out)],
+                           prefix=["ip", "netns", "exec", sim_ns])
+        assert host.wait(timeout=180) == 0, procs.log("trainer_host") + procs.log("agent_0")
+        assert not (trainer_host / "bundle").exists()
+        result = json.loads(out.read_text())
+        np.testing.assert_allclose(result["episode"]["return"], offline_returns(reference, omega, [seed], steps)[0],
+                                   rtol=0, atol=1e-9)
+        assert not np.allclose(result["episode"]["return"], offline_returns(first, omega, [seed], steps)[0])
+        for i in range(2):
+            assert f"switched to 'weights " in procs.log(f"agent_{i}")
+            # the agent host kept what it received: a restart there resumes the new weights without any file sent
+            assert (agent_host / f"cache_{i}" / f"agent_{i}.safetensors").read_bytes() == \
+                (reference / f"agent_{i}.safetensors").read_bytes()
+        assert sorted(p.name for p in agent_host.iterdir()) == ["bundle", "cache_0", "cache_1"]
     finally:
         procs.close()

@@ -2,12 +2,14 @@
 on agent_<i>/policy_weights; the node verifies them like a bundle's files, switches between two steps, refuses
 bad ones (counted, old weights kept), never sees another agent's, and resumes them from its cache on restart."""
 import hashlib
+import io
 import json
 import os
 import signal
 import subprocess
 
 import numpy as np
+import torch
 
 from conftest import BIN, offline_returns
 from ros_graph import policy_cmd, sim_cmd
@@ -63,13 +65,21 @@ def test_bad_weights_are_refused_counted_and_the_old_ones_keep_running(ros, acto
     data = (second_bundle / "agent_0.safetensors").read_bytes()
     sha = hashlib.sha256(data).hexdigest()
     wrong_task = json.dumps({**json.loads(manifest), "task_id": "Hopper-3x1"})
+    # a pickle (torch.save of the state dict) that the manifest names with its own sha256: only the format is wrong
+    buf = io.BytesIO()
+    torch.save({"trunk.0.weight": torch.zeros(2, 2)}, buf)
+    pickled = buf.getvalue()
+    m = json.loads(manifest)
+    m["agents"][0]["sha256"] = hashlib.sha256(pickled).hexdigest()
+    pickle_manifest = json.dumps(m)
     other_version = json.dumps({**json.loads(manifest), "format_version": 99})
     bads = [dict(sha256=sha, safetensors=data[:-7]),                     # truncated file
             dict(sha256="0" * 64, safetensors=data),                     # sha256 not the manifest's
             dict(sha256=sha, safetensors=data, agent=1),                 # another agent's weights on this topic
             dict(sha256=sha, safetensors=data, manifest_json=wrong_task),
             dict(sha256=sha, safetensors=data, manifest_json=other_version),
-            dict(sha256=sha, safetensors=b"not safetensors")]
+            dict(sha256=sha, safetensors=b"not safetensors"),
+            dict(sha256=m["agents"][0]["sha256"], safetensors=pickled, manifest_json=pickle_manifest)]
     lis.wait_for(lambda: pub.get_subscription_count() >= 1, 30, "agent 0's weights subscription")
     for k, bad in enumerate(bads, start=1):  # one at a time: latched depth 1
         fields = {"source": "test", "agent": 0, "manifest_json": manifest, **bad}
@@ -79,7 +89,7 @@ def test_bad_weights_are_refused_counted_and_the_old_ones_keep_running(ros, acto
         assert lis.diag["agent_0_policy"]["bundle"] == str(first)
     log = procs.log("agent_0")
     for needle in ("sha256 does not match", "the message's sha256 differs", "weights for agent 1",
-                   "is for task 'Hopper-3x1'", "format_version 99"):
+                   "is for task 'Hopper-3x1'", "format_version 99", "not a valid safetensors file"):
         assert needle in log, needle
 
 
@@ -101,3 +111,75 @@ def test_trainer_node_sends_each_exported_bundle_as_weights(ros, actor_and_bundl
     # (the same weights exported twice are not swapped twice: the source may name the first export)
     lis.wait_for(lambda: lis.diag.get("agent_1_policy", {}).get("bundle", "").startswith(f"weights {sha[:12]} from "),
                  20, "agent 1 on the final export's weights")
+
+
+def rss_mb(pid: int) -> float:
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError(f"no VmRSS for pid {pid}")
+
+
+def test_oversized_weights_and_a_flood_are_refused_and_memory_stays_bounded(ros, actor_and_bundle, second_bundle):
+    """A 100 MB message is refused before it is copied or hashed (max_weights_mb); a flood of 1000 bad messages
+    is refused message by message while the agent keeps answering the sim; the agent's memory does not grow with
+    what it refused; good weights afterwards still swap."""
+    from moma_interfaces.msg import PolicyWeights
+    procs, lis = ros
+    _, first = actor_and_bundle
+    procs.start("sim", sim_cmd(max_episode_steps=100000))
+    lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim")
+    agent = procs.start("agent_0", policy_cmd(first, 0))
+    procs.start("agent_1", policy_cmd(first, 1))
+    lis.wait_for(lambda: len(lis.actions[0]) > 20, 60, "agent 0 answering")
+    rejected = lambda: int(lis.diag.get("agent_0_policy", {}).get("rejected_weights", 0))
+    pub = lis.node.create_publisher(PolicyWeights, "/moma/agent_0/policy_weights", lis.graph.LATCHED)
+    lis.wait_for(lambda: pub.get_subscription_count() >= 1, 30, "agent 0's weights subscription")
+    manifest = (second_bundle / "manifest.json").read_text()
+    rss0 = rss_mb(agent.pid)
+    big = PolicyWeights(source="test-100MB", agent=0, manifest_json=manifest, sha256="0" * 64,
+                        safetensors=bytes(100 * 2**20))
+    pub.publish(big)
+    lis.wait_for(lambda: rejected() == 1, 120, "the 100 MB message refused")
+    assert "100.0 MB is more than max_weights_mb (64)" in procs.log("agent_0")
+    after_big = rss_mb(agent.pid)
+
+    data = (second_bundle / "agent_0.safetensors").read_bytes()
+    sha = json.loads(manifest)["agents"][0]["sha256"]
+    for k in range(1000):  # truncated and wrong-sha messages, as fast as the publisher takes them
+        pub.publish(PolicyWeights(source=f"flood-{k}", agent=0, manifest_json=manifest,
+                                  sha256=sha if k % 2 else "1" * 64, safetensors=data[:-1 - k % 7]))
+    # keep-last 1 on both sides: the agent takes what reaches it, each refused; the count settles
+    n = lambda: len(lis.actions[0])
+    lis.wait_for(lambda: rejected() > 1, 30, "the flood refused")
+    steady = {"count": -1, "seen": 0}
+
+    def settled():
+        c = rejected()
+        steady["seen"] = steady["seen"] + 1 if c == steady["count"] else 0
+        steady["count"] = c
+        return steady["seen"] >= 3  # unchanged over three diagnostics updates
+    lis.wait_for(settled, 120, "the refusals settling")
+    refused = rejected() - 1
+    assert 1 <= refused <= 1000
+    log = procs.log("agent_0")
+    assert sum("policy weights from 'flood-" in line and "refused" in line for line in log.splitlines()) == refused
+    answered = n()
+    lis.wait_for(lambda: n() >= answered + 20, 30, "agent 0 still answering after the flood")
+    assert lis.diag["agent_0_policy"]["bundle"] == str(first)
+    after_flood = rss_mb(agent.pid)
+    trail = []
+    for k in range(4):  # more 100 MB messages: memory does not grow with the refusals
+        pub.publish(big)
+        lis.wait_for(lambda: rejected() == refused + 2 + k, 120, f"100 MB message {k + 2} refused")
+        trail.append(rss_mb(agent.pid))
+    rss = [after_big, after_flood, *trail]
+    print(f"agent 0 RSS MB: {rss0:.0f} before, {after_big:.0f} after a 100 MB message, {after_flood:.0f} after the "
+          f"flood ({refused} of 1000 reached it, each refused), {', '.join(f'{r:.0f}' for r in trail)} after four "
+          "more 100 MB messages")
+    # bounded: the DDS reader may keep a received payload's buffer (one or two 100 MB), never one per message
+    assert max(rss) < rss0 + 260, rss
+    assert trail[-1] - trail[1] < 30, rss
+    pub.publish(PolicyWeights(source="good", agent=0, manifest_json=manifest, sha256=sha, safetensors=data))
+    lis.wait_for(lambda: lis.diag["agent_0_policy"]["bundle"].startswith(f"weights {sha[:12]} from good"), 30,
+                 "good weights still swap")

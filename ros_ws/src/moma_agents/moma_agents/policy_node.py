@@ -71,6 +71,8 @@ class PolicyNode(LifecycleNode):
         self.omega_max = list(p("omega_max", [1.0], "refuse an omega with any omega_i above this (1 or d values)"))
         self.weights_cache = p("weights_cache", "", "directory where weights received over the graph are kept (a "
                                "one-agent bundle); configure loads them instead of `bundle` ('' = off)")
+        self.max_weights_mb = p("max_weights_mb", 64.0, "refuse a policy_weights message larger than this "
+                                "(its file and manifest; an agent's file is well under 1 MB)", low=0.001, high=1e4)
         self.stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods "
                                "without an observation", low=1)
         autostart = p("autostart", True, "configure and activate at start-up (false: wait for the lifecycle "
@@ -310,8 +312,11 @@ class PolicyNode(LifecycleNode):
     def on_weights(self, msg: PolicyWeights) -> None:
         """Weights over the graph: everything a bundle's files are checked for, then one atomic switch."""
         source = msg.source or "?"
-        data = bytes(msg.safetensors)
+        size_mb = (len(msg.safetensors) + len(msg.manifest_json)) / 2**20
         try:
+            if size_mb > self.max_weights_mb:  # checked before any copy, hash or parse
+                raise MomaError(f"{size_mb:.1f} MB is more than max_weights_mb ({self.max_weights_mb:g})")
+            data = bytes(msg.safetensors)
             if msg.agent != self.index:
                 raise MomaError(f"weights for agent {msg.agent} on agent {self.index}'s topic")
             m = bundles.parse_manifest(msg.manifest_json, f"policy_weights from {source!r}")
