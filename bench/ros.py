@@ -9,17 +9,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
-import subprocess
 import sys
 import time
 from statistics import median
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 
-from common import cpu_seconds, proc_stat, reference
+from common import Stack, cpu_seconds, proc_stat, reference
 
 
 def children_cpu(parent: int) -> dict[str, float]:
@@ -51,20 +46,8 @@ def cpu_per_step(before: dict, after: dict, steps: int) -> str:
 
 
 def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) -> dict:
-    dom = random.randint(1, 100)
-    env = {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", task, "--bundle", bundle,
-                              "--mode", mode, "--max-episode-steps", "1000000"], env=env,
-                             stdout=subprocess.DEVNULL, start_new_session=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=dom)
-    node = rclpy.create_node("moma_bench", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    diag = {}
-    node.create_subscription(DiagnosticArray, "/diagnostics",
-                             lambda m: [diag.__setitem__(s.name.removeprefix("/moma/"), {k.key: k.value for k in s.values})
-                                       for s in m.status], 10)
+    stack = Stack(["--task", task, "--bundle", bundle, "--mode", mode, "--max-episode-steps", "1000000"], "moma_bench")
+    diag, executor = stack.diag, stack.executor
     try:
         first, candidate = None, None
         deadline = time.monotonic() + 60
@@ -82,7 +65,7 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
                 candidate = (time.monotonic(), s, misses)
             elif time.monotonic() - candidate[0] > 1.2:
                 first = (time.monotonic(), s, misses)
-                cpu0 = children_cpu(stack.pid)
+                cpu0 = children_cpu(stack.proc.pid)
         if first is None:
             raise SystemExit(f"{task}: the stack did not start stepping")
         end = time.monotonic() + seconds
@@ -90,16 +73,13 @@ def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) 
             executor.spin_once(timeout_sec=0.05)
         sim = diag["sim"]
         steps = int(sim["steps"]) - first[1]
-        cpu = cpu_per_step(cpu0, children_cpu(stack.pid), steps)
+        cpu = cpu_per_step(cpu0, children_cpu(stack.proc.pid), steps)
         misses = sum(int(v.get("deadline_misses", 0)) - first[2].get(k, 0) for k, v in diag.items() if k.startswith("sim/"))
         return {"rate": steps / (time.monotonic() - first[0]), "p50": sim.get("round_trip_p50_ms"),
                 "p99": sim.get("round_trip_p99_ms"), "steps": steps, "misses": misses, "n": n_agents,
                 "cpu": cpu}
     finally:
-        os.killpg(stack.pid, 2)
-        stack.wait(timeout=20)
-        node.destroy_node()
-        ctx.try_shutdown()
+        stack.close()
 
 
 def main() -> None:

@@ -13,19 +13,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
-import signal
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-import rclpy
 import torch
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float32MultiArray
 from tqdm import tqdm
 
@@ -34,6 +28,8 @@ from moma_ac.networks import MultiHeadActor
 from moma_common import graph
 from moma_common.weights import messages
 from moma_interfaces.msg import PolicyWeights
+
+from common import Stack
 
 REPO = Path(__file__).resolve().parents[1]
 RSS_EVERY_S = 10.0
@@ -88,19 +84,9 @@ def main() -> None:
     n = len(bundles.read_manifest(a.bundle)["agents"])
     tmp = Path(tempfile.mkdtemp(prefix="moma-soak-"))
     sources = [messages(a.bundle), messages(second_bundle(task, tmp / "bundle_b"))]
-    dom = random.randint(101, 200)
-    env = {**os.environ, "ROS_DOMAIN_ID": str(dom), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--bundle", a.bundle, "--mode", a.mode,
-                              "--episodes", "0"], env=env, stdout=open(tmp / "stack.log", "w"),
-                             stderr=subprocess.STDOUT, start_new_session=True)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=dom)
-    node = rclpy.create_node("moma_soak", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    diag: dict[str, dict[str, str]] = {}
-    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: [diag.__setitem__(
-        s.name.removeprefix("/moma/"), {k.key: k.value for k in s.values}) for s in m.status], 10)
+    stack = Stack(["--bundle", a.bundle, "--mode", a.mode, "--episodes", "0"], "moma_soak",
+                  log=open(tmp / "stack.log", "w"))
+    node, executor, diag = stack.node, stack.executor, stack.diag
     pref_pub = node.create_publisher(Float32MultiArray, graph.preference_topic(graph.DEFAULT_NAMESPACE), graph.LATCHED)
     weight_pubs = [node.create_publisher(PolicyWeights, graph.weights_topic(graph.DEFAULT_NAMESPACE, i), graph.LATCHED)
                    for i in range(n)]
@@ -112,7 +98,7 @@ def main() -> None:
         deadline = time.monotonic() + 60
         while not all(f"agent_{i}_policy" in diag for i in range(n)) or "sim" not in diag:
             executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() > deadline or stack.poll() is not None:
+            if time.monotonic() > deadline or stack.proc.poll() is not None:
                 sys.exit(f"the stack did not come up (log: {tmp / 'stack.log'})")
         t0 = time.monotonic()
         end = t0 + 60 * a.minutes
@@ -122,8 +108,8 @@ def main() -> None:
         bar = tqdm(total=int(60 * a.minutes), unit="s", desc="soak", mininterval=30)
         while (now := time.monotonic()) < end:
             executor.spin_once(timeout_sec=0.05)
-            if stack.poll() is not None:
-                sys.exit(f"the stack exited with {stack.returncode} after {now - t0:.0f} s (log: {tmp / 'stack.log'})")
+            if stack.proc.poll() is not None:
+                sys.exit(f"the stack exited with {stack.proc.returncode} after {now - t0:.0f} s (log: {tmp / 'stack.log'})")
             if now >= next_omega:
                 pref_pub.publish(Float32MultiArray(data=rng.dirichlet(np.ones(2)).astype(np.float32).tolist()))
                 omegas, next_omega = omegas + 1, next_omega + a.omega_every
@@ -133,7 +119,7 @@ def main() -> None:
                     pub.publish(msg)
                 next_swap += a.swap_every
             if now >= next_rss:
-                roles.update(stack_processes(stack.pid))
+                roles.update(stack_processes(stack.proc.pid))
                 for pid in roles:
                     if (r := rss_mib(pid)) is not None:
                         rss.setdefault(pid, []).append((now - t0, r))
@@ -144,14 +130,7 @@ def main() -> None:
             executor.spin_once(timeout_sec=0.1)
         report(a, task, n, diag, rss, roles, omegas, swaps_sent, int(diag["sim"].get("steps", 0)) - steps0, misses0)
     finally:
-        os.killpg(stack.pid, signal.SIGINT)
-        try:
-            stack.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(stack.pid, signal.SIGKILL)
-            stack.wait()
-        node.destroy_node()
-        ctx.try_shutdown()
+        stack.close()
 
 
 def report(a, task, n, diag, rss, roles, omegas, swaps_sent, steps, misses0) -> None:
