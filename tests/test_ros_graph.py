@@ -109,7 +109,9 @@ def test_each_agent_sees_only_its_own_inputs(ros, actor_and_bundle, tmp_path):
         assert not any("observation" in t and f"agent_{i}/" not in t for t in subs), subs
         assert subs <= {f"/moma/agent_{i}/observation", "/moma/active_preference", "/moma/policy_bundle",
                         f"/moma/agent_{i}/policy_weights", "/parameter_events"}, subs
-        assert {t for t in pubs if "agent_" in t} == {f"/moma/agent_{i}/action"}
+        # what it sends on agent topics: its actions, and (a lifecycle node) its own transition events
+        assert {t for t in pubs if "agent_" in t} == {f"/moma/agent_{i}/action",
+                                                      f"/moma/agent_{i}_policy/transition_event"}, pubs
 
 
 def test_hot_swap_under_load_without_missed_steps(ros, actor_and_bundle, second_bundle, tmp_path):

@@ -23,17 +23,32 @@ def test_the_three_bundles_are_shipped_with_their_records():
         assert f"eum {recorded['eum']:.2f}" in (b / "TRAINING.md").read_text(), b
 
 
+# AVX2 vs AVX512 figures of the shipped bundles: eum, eu_cs, consistency, hv differ by up to 6% (Walker2d eum);
+# cardinality and sparsity by more (Hopper: 3 vs 4 points, sparsity 2.25e4 vs 1.82e4), so those are not compared
+OTHER_CPU_REL = 0.10
+OTHER_CPU_KEYS = ("eum", "eu_cs", "consistency", "hv")
+
+
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
 def test_moma_eval_reproduces_recorded_metrics(bundle, tmp_path):
+    """Exactly (1e-9) on a kind of CPU the figures were recorded on (the bundle's eval_cpu, or a reproduction
+    recorded with moma-eval --record-reproduction): torch's kernels round differently per instruction set and the
+    episodes then diverge, so on another kind only within OTHER_CPU_REL."""
+    from moma_ac.device import cpu_capability
     recorded = json.loads((bundle / "metrics.json").read_text())
-    threads = str(recorded.get("eval_threads") or 1)  # the thread count it was measured at (bit-stable per count)
+    cpu = cpu_capability()
+    expected = recorded if recorded.get("eval_cpu") == cpu else recorded.get("reproductions", {}).get(cpu)
+    threads = str((expected or recorded).get("eval_threads") or 1)  # the thread count it was measured at
     out = run_cli("moma-eval", bundle, "--threads", threads, "--json", tmp_path / "m.json", "--png", tmp_path / "f.png",
                   timeout=900)
     assert out.returncode == 0, out.stderr
     got = json.loads((tmp_path / "m.json").read_text())
     assert set(NAMES) <= set(recorded)
-    for k in NAMES:
-        assert got[k] == pytest.approx(recorded[k], rel=1e-9), k
+    if expected is None:
+        print(f"{bundle.name}: no figures recorded on {cpu}: {', '.join(OTHER_CPU_KEYS)} within {OTHER_CPU_REL:.0%}")
+    for k in NAMES if expected is not None else OTHER_CPU_KEYS:
+        want, rel = (expected[k], 1e-9) if expected is not None else (recorded[k], OTHER_CPU_REL)
+        assert got[k] == pytest.approx(want, rel=rel), (k, cpu)
 
 
 def test_ros_stack_on_shipped_bundle_moves_the_trade_off(tmp_path):

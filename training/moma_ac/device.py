@@ -33,3 +33,9 @@ def on_cpu(module: torch.nn.Module) -> torch.nn.Module:
     if all(p.device.type == "cpu" for p in module.parameters()):
         return module
     return copy.deepcopy(module).cpu()
+
+
+def cpu_capability() -> str:
+    """The instruction set torch's CPU kernels use here (e.g. AVX2, AVX512): results are bit-stable per thread count
+    on one capability, not across them (float rounding differs, and chaotic episodes then diverge)."""
+    return torch.backends.cpu.get_cpu_capability()

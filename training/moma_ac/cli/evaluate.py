@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .. import bundle
+from ..device import cpu_capability
 from ..errors import MomaError
 from ..evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
 from ..metrics import summary_line
@@ -30,6 +31,9 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=1, help="processes to split the episodes over (bundles only)")
     p.add_argument("--record", action="store_true", help="bundles: write this evaluation into the bundle (manifest "
                    "metrics, metrics.json, front.png, per_omega.png, TRAINING.md's metrics paragraph)")
+    p.add_argument("--record-reproduction", action="store_true", help="bundles: add this evaluation to the "
+                   "bundle's metrics.json under reproductions.<CPU capability> (the figures this kind of CPU "
+                   "reproduces exactly; the bundle's own metrics stay as recorded)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default); results are bit-stable "
                    "for a fixed thread count")
     args = p.parse_args(argv)
@@ -57,10 +61,12 @@ def main(argv=None) -> int:
                   workers=args.workers, policy_factory=factory, n_utility_weights=args.utility_weights)
     met = cs.metrics()
     print(f"{task}  {summary_line(met)}  ({args.weights} + {args.utility_weights} omegas x {args.episodes} episodes)")
+    if (args.record or args.record_reproduction) and not (target / bundle.MANIFEST).is_file():
+        raise MomaError("--record and --record-reproduction write into a bundle (moma-export the run first)")
     if args.record:
-        if not (target / bundle.MANIFEST).is_file():
-            raise MomaError("--record writes into a bundle (moma-export the run first)")
         record_bundle(target, task, objectives, met, cs, args)
+    if args.record_reproduction:
+        record_reproduction(target, met, args)
     png = Path(args.png) if args.png else target / "front.png"
     plot_front(cs.returns, cs.front, objectives, png, title=f"{task} {title}")
     print(f"front plot: {png}")
@@ -76,7 +82,8 @@ def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> N
 
     manifest = bundle.read_manifest(target)
     metrics = {**met, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,
-               "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_threads": args.threads or None}
+               "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_threads": args.threads or None,
+               "eval_cpu": cpu_capability()}
     record = evaluation_record(cs)
     bundle.record_metrics(target, metrics, record["front"])
     write_bundle_evaluation(target, task, objectives, metrics, record,
@@ -87,6 +94,21 @@ def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> N
         head = text.split(BUNDLE_PARAGRAPH)[0] if BUNDLE_PARAGRAPH in text else text.rstrip("\n") + "\n\n"
         atomic_write_text(card, head + bundle_metrics_paragraph(metrics) + "\n")
     print(f"recorded in {target}")
+
+
+def record_reproduction(target: Path, met: dict, args) -> None:
+    import json
+
+    path = target / "metrics.json"
+    recorded = json.loads(path.read_text())
+    if (args.weights, args.utility_weights, args.episodes) != (recorded.get("eval_weights"),
+                                                            recorded.get("eval_utility_weights"), recorded.get("eval_episodes")):
+        raise MomaError("--record-reproduction: use the recorded protocol (--weights, --utility-weights, --episodes "
+                        f"{recorded.get('eval_weights')}, {recorded.get('eval_utility_weights')}, {recorded.get('eval_episodes')})")
+    cpu = cpu_capability()
+    recorded.setdefault("reproductions", {})[cpu] = {**met, "eval_threads": args.threads or None}
+    atomic_write_json(path, recorded)
+    print(f"recorded in {path} as the reproduction on {cpu}")
 
 
 def cli() -> None:
