@@ -31,9 +31,14 @@ def start(procs, lis, path, tmp_path, loss: float, delay_ms: float, **sim):
                      "the sim up and subscribed to the relay's actions")
         assert lis.call(SetBool, "/moma/sim/pause", SetBool.Request(data=False)).success
         return relay, sim_proc, stats
-    # the agents answer the start-up observation through the relay (re-sent while paused); then the sim runs
-    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("last_stamp_ns") == "0" for i in range(2)),
-                 60, "both agents answering stamp 0 through the relay")
+    # the agents answer the start-up observation through the relay (re-sent while paused), with the sim's omega
+    # (its active_preference reaches them directly: under load that can come after their first answers); then
+    # the sim runs
+    omega = sim.get("preference")
+    acting = lambda i: json.loads(lis.diag.get(f"agent_{i}_policy", {}).get("omega", "null"))
+    lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("last_stamp_ns") == "0" and
+                             (omega is None or np.allclose(acting(i), omega)) for i in range(2)),
+                 60, "both agents answering stamp 0 through the relay, with the sim's omega")
     assert lis.call(SetBool, "/moma/sim/pause", SetBool.Request(data=False)).success
     return relay, sim_proc, stats
 
