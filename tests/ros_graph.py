@@ -76,7 +76,11 @@ class Listener:
         from moma_interfaces.msg import AgentAction
         from std_msgs.msg import Float32MultiArray, String
         from moma_common import graph
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+        # a recorder must see every answer, re-asked steps' too: LOCKSTEP's depth of 10 dropped answers while
+        # this thread was starved on a loaded CI machine (an agent's second answer to a step went missing)
+        RECORD_ALL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node("moma_test_listener", context=self.ctx)
@@ -88,7 +92,7 @@ class Listener:
         self.node.create_subscription(String, graph.topic(namespace, "episode"), self._on_episode, graph.EPISODES)
         for i in range(n_agents):
             self.node.create_subscription(AgentAction, graph.action_topic(namespace, i),
-                                          lambda m, i=i: self._on_action(i, m), graph.LOCKSTEP)
+                                          lambda m, i=i: self._on_action(i, m), RECORD_ALL)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
         self.active_pub = self.node.create_publisher(Float32MultiArray, graph.active_preference_topic(namespace),

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import BIN
+from moma_ac.preferences import ramp
 from ros_graph import policy_cmd, sim_cmd
 
 
@@ -13,6 +14,13 @@ def last_answer_per_stamp(actions):
     by_stamp = {}
     for stamp, omega, _ in actions:
         by_stamp[stamp] = omega  # a re-asked step: the last answer is the one the sim stepped with
+    return by_stamp
+
+
+def answers_per_stamp(actions):
+    by_stamp = {}
+    for stamp, omega, _ in actions:
+        by_stamp.setdefault(stamp, set()).add(omega)
     return by_stamp
 
 
@@ -39,14 +47,29 @@ def test_ramp_walks_omega_in_steps_and_each_step_switches_all_agents_together(ro
     sim_diag = [lis.diag[f"sim/agent_{i}"] for i in range(2)]
     assert all(int(d.get("preference_disagreements", 0)) == 0 for d in sim_diag), sim_diag
     misses = sum(int(d.get("deadline_misses", 0)) for d in sim_diag)
-    assert sum(answers[0][s] != answers[1][s] for s in common[:-1]) <= misses
+    # and from the agents' side: at each stamp both agents gave an answer with one omega, unless one missed its
+    # deadline. Not "their last answers agree": a re-asked step's second round of answers can come after the sim
+    # stepped with the first (the ramp moves omega every 50 ms), and the sim then ignores them
+    with lis.cond:
+        given = [answers_per_stamp(lis.actions[i]) for i in range(2)]
+    apart = [(s, given[0][s], given[1][s]) for s in common[:-1] if not given[0][s] & given[1][s]]
+    assert len(apart) <= misses, apart
+    # the recorder saw every step in between (every control_dt), so none of the checks here ran on a sample
+    dt = int(np.diff(common).min())  # the control step
+    unseen = [s for s in range(common[0], common[-1] + 1, dt) if not (s in given[0] and s in given[1])]
+    assert len(unseen) <= misses, unseen[:10]
     seen = [answers[0][s] for s in common]
     distinct = [w for k, w in enumerate(seen) if k == 0 or w != seen[k - 1]]
     assert distinct[0] == tuple(np.float32([0.9, 0.1]).tolist()) and distinct[-1] == target
     firsts = [w[0] for w in distinct]
     assert firsts == sorted(firsts, reverse=True)  # monotone along the line, never back
-    assert len(distinct) >= 12  # the ramp's 20 steps, some possibly sharing a control step, not one jump
-    assert max(abs(a - b) for a, b in zip(firsts, firsts[1:])) <= 0.2 + 1e-6
+    # every omega the team stepped with is one of the ramp's points (0.04 apart), none made up on the way; how
+    # many of them a control step caught depends on the machine (a loaded CI stalled the stack 0.35 s once, and
+    # the team went from one point to one 7 points on): at least half of them, not one jump
+    points = ramp([0.9, 0.1], [0.1, 0.9], 1.0, 20)
+    off = [w for w in distinct[1:] if np.abs(points - w).max(axis=1).min() > 1e-6]  # float32 on the wire
+    assert not off, off
+    assert len(distinct) >= 10
 
 
 def test_a_policy_node_refuses_an_omega_outside_its_region(ros, actor_and_bundle):
@@ -75,3 +98,11 @@ def test_a_region_that_excludes_the_start_up_omega_is_refused_at_start_up(actor_
     _, path = actor_and_bundle
     r = subprocess.run(policy_cmd(path, 0, **params), capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and needle in r.stderr, r.stdout + r.stderr
+
+
+def test_the_ramp_walks_the_line_in_equal_steps_on_the_simplex():
+    steps = ramp([0.9, 0.1], [0.1, 0.9], 1.0, 20)
+    assert steps.shape == (20, 2) and np.allclose(steps.sum(axis=1), 1) and (steps >= 0).all()
+    assert np.allclose(np.diff(np.r_[[[0.9, 0.1]], steps], axis=0), [-0.04, 0.04])  # start excluded, equal steps
+    assert steps[-1].tolist() == [0.1, 0.9]  # the end exactly: the target is what the agents settle on
+    assert ramp([1, 0, 0], [0, 0, 1], 0.01, 20).tolist() == [[0, 0, 1]]  # shorter than one step: one jump

@@ -19,8 +19,10 @@ def status_name(node, part: str = "") -> str:
     """/diagnostics status name: the node's fully qualified name (+ /part), unique across stacks on one domain."""
     return node.get_fully_qualified_name() + (f"/{part}" if part else "")
 
-# observation / action / reward / episode: reliable, volatile; depth absorbs bursts without blocking
-LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# observation / action / reward: reliable, volatile; depth absorbs bursts without blocking. 100, not 10: a
+# reliable reader that falls behind (a recorder on a loaded machine) is resent what it missed from the writer's
+# history, and the lockstep stack steps hundreds of times a second: with 10 a 13-answer gap was lost for good
+LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 # realtime observations: only the newest matters (sensor-style depth 1); reliable, so that it still matches
 # the agents' reliable subscriptions (a best-effort writer matches no reliable reader)
