@@ -136,9 +136,16 @@ class Listener:
         self._notify(store)
 
     def wait_for(self, predicate, timeout: float, what: str):
+        """Until predicate() holds. Woken by every message recorded, and at least every 50 ms: a predicate on
+        the graph (count_subscribers) or on a service's future changes without a message (a bare
+        cond.wait_for slept the whole timeout there: 30 s of the lossy test waiting for the relay)."""
+        deadline = time.monotonic() + timeout
         with self.cond:
-            if not self.cond.wait_for(predicate, timeout=timeout):
-                raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+                self.cond.wait(min(left, 0.05))
 
     def call(self, srv_type, service: str, request, attempts: int = 4):
         """A service call, asked again when no answer comes: Fast DDS drops a response whose reader it has not
@@ -174,9 +181,7 @@ class Listener:
     def _matched(self, pub, what: str, timeout: float = 30.0):
         """Wait (bounded) until `pub` has a subscriber: the owner's `preference` subscription is volatile, so a
         message published before discovery matched it is lost (moma-pref waits the same way: --expect)."""
-        with self.cond:
-            if not self.cond.wait_for(lambda: pub.get_subscription_count() > 0, timeout=timeout):
-                raise AssertionError(f"timed out after {timeout}s waiting for a subscriber of {what}")
+        self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a subscriber of {what}")
 
     def publish_preference(self, values):
         self._matched(self.pref_pub, "preference")
