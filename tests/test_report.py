@@ -36,7 +36,8 @@ def write_runs(root, errors_mean):
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
     write_runs(root, {"moma-td3": -3.0, "moma-ddpg": -1.0})  # both conservative: ddpg's claim fails
-    res = run_cli("moma-report", root, "--out", root / "report")
+    # 1000 resamples, not the default 5000: the bootstrap is nearly all of moma-report's time (35 s of 40)
+    res = run_cli("moma-report", root, "--out", root / "report", "--bootstrap-reps", "1000")
     assert res.returncode == 0, res.stderr
     return root / "report"
 
@@ -77,6 +78,7 @@ def test_markdown_has_the_papers_rows_and_figures_exist(report):
     md = (report / "report.md").read_text()
     assert "| *paper: MOMA-TD3* | 10 | 500000 | 1966.52 (260.62) | — | — | 3.45e+06 (2.12e+05) | 20.50 (6.43) |" in md
     assert "*paper: IND MO-TD3*" in md and "*paper: MOMA-DDPG*" in md and "**holds**" in md
+    assert "stratified bootstrap (1000 reps;" in md  # --bootstrap-reps, said where the intervals are
     for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-2x3_hv.png", "fronts_HalfCheetah-2x3.png",
                 *(f"fronts_HalfCheetah-2x3_{a}.png" for a in FINAL)):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
@@ -103,7 +105,7 @@ def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path)
                                                   "consistency": 0.9, "hv": 2.8e6, "cardinality": 4, "sparsity": 1e4,
                                                   "wall_s": 7.0}]))
     (d / "done.json").write_text(json.dumps({"recovered": "final row from abc123:summary.csv"}))
-    res = run_cli("moma-report", root, "--out", root / "report")
+    res = run_cli("moma-report", root, "--out", root / "report", "--bootstrap-reps", "200")
     assert res.returncode == 0, res.stderr
     with open(root / "report" / "summary.csv") as f:
         ind = next(r for r in csv.DictReader(f) if r["algo"] == "ind-td3")
@@ -123,3 +125,8 @@ def test_the_studys_collected_runs_are_not_ignored_by_git():
                        cwd=REPO, capture_output=True)
     assert r.returncode == 1, "git ignores results/paper-study/runs/"
     assert subprocess.run(["git", "check-ignore", "-q", "runs/paper-study/x"], cwd=REPO).returncode == 0
+
+
+def test_report_refuses_a_bootstrap_of_no_resamples(tmp_path):
+    res = run_cli("moma-report", tmp_path, "--bootstrap-reps", "0")
+    assert res.returncode == 2 and "--bootstrap-reps must be >= 1, got 0" in res.stderr, res.stderr

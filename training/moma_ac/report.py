@@ -120,7 +120,7 @@ def finals_by_method(runs, task: str) -> dict[str, dict[str, list[float]]]:
     return {algo: {k: [final(r, k) for r in rs] for k in METRICS} for (t, algo), rs in group(runs).items() if t == task}
 
 
-def claim_rows(runs) -> list[dict]:
+def claim_rows(runs, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> list[dict]:
     """Each of the paper's comparison claims (MOMA-TD3 > X on EUM / HV) where both methods have >= 2 seeds:
     Welch two-sided p, Hedges' g, rliable IQM of both with 95% intervals, probability of improvement.
     Verdict: 'holds' = higher mean and p < ALPHA; 'not significant' = higher mean, p >= ALPHA; 'does not hold'
@@ -132,8 +132,8 @@ def claim_rows(runs) -> list[dict]:
             if a not in finals or b not in finals or min(len(finals[a][k]), len(finals[b][k])) < 2:
                 continue
             xa, xb = finals[a][k], finals[b][k]
-            w, est = welch(xa, xb), statistics.iqm({a: xa, b: xb})
-            poi = statistics.probability_of_improvement(xa, xb)
+            w, est = welch(xa, xb), statistics.iqm({a: xa, b: xb}, reps=bootstrap_reps)
+            poi = statistics.probability_of_improvement(xa, xb, reps=bootstrap_reps)
             higher = np.mean(xa) > np.mean(xb)
             verdict = ("holds" if w["p"] < ALPHA else "not significant") if higher else "does not hold"
             rows.append({"task": task, "claim": f"{a} > {b} on {k}", "a": a, "b": b, "metric": k, "seeds_a": len(xa),
@@ -170,7 +170,7 @@ def _paper_cells(task: str, algo: str) -> list[str] | None:
 
 
 def markdown(summary: list[dict], tests: list[dict], claims: list[dict] | None = None,
-             errors: list[dict] | None = None) -> str:
+             errors: list[dict] | None = None, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> str:
     names = " | ".join(HEADERS[k] for k in METRICS)
     rule = "|---" * len(METRICS) + "|"
     lines = ["# Sweep report", "", "## Final metrics, mean (std) over seeds", "",
@@ -194,7 +194,7 @@ def markdown(summary: list[dict], tests: list[dict], claims: list[dict] | None =
         lines += ["", "## The paper's claims on this task", "",
                   f"Verdict: *holds* = higher mean and two-sided Welch p < {ALPHA}; *not significant* = higher mean, "
                   f"p >= {ALPHA}; *does not hold* = lower mean. Effect size: Hedges' g. IQM [95% CI] and P(a > b) "
-                  f"[95% CI]: rliable, stratified bootstrap ({statistics.BOOTSTRAP_REPS} reps; with < 4 seeds the IQM "
+                  f"[95% CI]: rliable, stratified bootstrap ({bootstrap_reps} reps; with < 4 seeds the IQM "
                   "is the mean).", "",
                   "| task | claim | seeds | mean a | mean b | Welch p | Hedges' g | IQM a [95% CI] | IQM b [95% CI] | "
                   "P(a > b) [95% CI] | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -278,15 +278,16 @@ def plot_fronts(runs, out: Path) -> list[Path]:
     return paths
 
 
-def write_report(root: str | Path, out: str | Path | None = None) -> dict:
+def write_report(root: str | Path, out: str | Path | None = None,
+                 bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> dict:
     runs = load_runs(root)
     out = ensure_writable_dir(out or Path(root) / "report")
-    summary, tests, claims, errors = summary_rows(runs), welch_rows(runs), claim_rows(runs), utility_error_rows(runs)
+    summary, tests, claims, errors = summary_rows(runs), welch_rows(runs), claim_rows(runs, bootstrap_reps), utility_error_rows(runs)
     atomic_write_text(out / "summary.csv", to_csv(summary))
     atomic_write_text(out / "welch.csv", to_csv(tests) if tests else "comparison\n")
     atomic_write_text(out / "claims.csv", to_csv(claims + errors) if claims or errors else "claim\n")
     recovered = [f"- {r['task']} {r['algo']} seed {r['seed']}: {r['recovered']}" for r in runs if r["recovered"]]
-    text = markdown(summary, tests, claims, errors)
+    text = markdown(summary, tests, claims, errors, bootstrap_reps)
     if recovered:
         text += "\n## Recovered run records\n\nRebuilt from committed results after their own files were lost " \
                 "(final metrics exact; fronts of these runs are missing from the front figures):\n\n" + "\n".join(recovered) + "\n"

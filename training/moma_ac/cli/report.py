@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..report import write_report
+from ..statistics import BOOTSTRAP_REPS
 from .common import run_cli
 
 
@@ -12,8 +13,13 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-report", description=__doc__)
     p.add_argument("sweep_dir")
     p.add_argument("--out", default=None, help="default: SWEEP_DIR/report")
+    p.add_argument("--bootstrap-reps", type=int, default=BOOTSTRAP_REPS,
+                   help=f"rliable's stratified-bootstrap resamples for the IQM and P(a > b) intervals (default "
+                        f"{BOOTSTRAP_REPS}; rliable's own default is 50000)")
     a = p.parse_args(argv)
-    rep = write_report(a.sweep_dir, a.out)
+    if a.bootstrap_reps < 1:
+        p.error(f"--bootstrap-reps must be >= 1, got {a.bootstrap_reps}")
+    rep = write_report(a.sweep_dir, a.out, a.bootstrap_reps)
     print((rep["dir"] / "report.md").read_text())
     print(f"written: {rep['dir']}/report.md, summary.csv, welch.csv, claims.csv and {len(rep['pngs'])} PNGs")
     return 0
