@@ -89,7 +89,7 @@ def test_ray_sweep_resumes_after_kill_and_reports(tmp_path):
     results = {p: json.loads(p.read_text()) for p in out.glob("*/*/seed_*/done.json")}
     assert len(results) == 8
     assert all(p.stat().st_mtime_ns == m for p, m in finished.items())  # finished runs were skipped
-    rep = run_cli("moma-report", out)
+    rep = run_cli("moma-report", out, "--bootstrap-reps", "200")
     assert rep.returncode == 0, rep.stderr
     with open(out / "report" / "summary.csv") as f:
         summary = list(csv.DictReader(f))
