@@ -1,13 +1,14 @@
 """The bundles shipped in bundles/: moma-eval reproduces the metrics recorded next to them, and the
 deployed ROS stack shows the speed/energy trade-off when omega changes."""
 import json
+import subprocess
 
 import numpy as np
 import pytest
 
 from moma_ac.metrics import NAMES
 
-from conftest import REPO, run_cli
+from conftest import BIN, REPO
 from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
 
 SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json").is_file())
@@ -29,20 +30,42 @@ OTHER_CPU_REL = 0.10
 OTHER_CPU_KEYS = ("eum", "eu_cs", "consistency", "hv")
 
 
+@pytest.fixture(scope="module")
+def evaluations(tmp_path_factory):
+    """moma-eval of every shipped bundle, all at once: each at the thread count its figures were measured at
+    (bit-stable per process, whatever runs beside it), so the three take the time of the longest, not the sum."""
+    from moma_ac.device import cpu_capability
+    cpu, out, procs = cpu_capability(), tmp_path_factory.mktemp("eval"), {}
+    for bundle in SHIPPED:
+        recorded = json.loads((bundle / "metrics.json").read_text())
+        expected = recorded if recorded.get("eval_cpu") == cpu else recorded.get("reproductions", {}).get(cpu)
+        threads = str((expected or recorded).get("eval_threads") or 1)  # the thread count it was measured at
+        cmd = [str(BIN / "moma-eval"), str(bundle), "--threads", threads, "--json", str(out / f"{bundle.name}.json"),
+               "--png", str(out / f"{bundle.name}.png")]
+        procs[bundle.name] = (subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
+                              recorded, expected)
+    results = {}
+    try:
+        for name, (proc, recorded, expected) in procs.items():
+            _, err = proc.communicate(timeout=1800)
+            got = json.loads((out / f"{name}.json").read_text()) if proc.returncode == 0 else None
+            results[name] = (proc.returncode, err, got, recorded, expected)
+    finally:
+        for proc, _, _ in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return cpu, results
+
+
 @pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_moma_eval_reproduces_recorded_metrics(bundle, tmp_path):
+def test_moma_eval_reproduces_recorded_metrics(bundle, evaluations):
     """Exactly (1e-9) on a kind of CPU the figures were recorded on (the bundle's eval_cpu, or a reproduction
     recorded with moma-eval --record-reproduction): torch's kernels round differently per instruction set and the
     episodes then diverge, so on another kind only within OTHER_CPU_REL."""
-    from moma_ac.device import cpu_capability
-    recorded = json.loads((bundle / "metrics.json").read_text())
-    cpu = cpu_capability()
-    expected = recorded if recorded.get("eval_cpu") == cpu else recorded.get("reproductions", {}).get(cpu)
-    threads = str((expected or recorded).get("eval_threads") or 1)  # the thread count it was measured at
-    out = run_cli("moma-eval", bundle, "--threads", threads, "--json", tmp_path / "m.json", "--png", tmp_path / "f.png",
-                  timeout=900)
-    assert out.returncode == 0, out.stderr
-    got = json.loads((tmp_path / "m.json").read_text())
+    cpu, results = evaluations
+    code, err, got, recorded, expected = results[bundle.name]
+    assert code == 0, err
     assert set(NAMES) <= set(recorded)
     if expected is None:
         print(f"{bundle.name}: no figures recorded on {cpu}: {', '.join(OTHER_CPU_KEYS)} within {OTHER_CPU_REL:.0%}")
