@@ -282,7 +282,7 @@ def test_stack_launcher_stops_every_node_when_signalled(actor_and_bundle, sig):
 
 
 # --- 4. interrupted training --------------------------------------------------------------------
-TRAIN = ["--task", "Hopper-3x1", "--steps", "3000", "--max-episode-steps", "50", "--eval-every-episodes", "3",
+TRAIN = ["--task", "Hopper-3x1", "--steps", "2000", "--max-episode-steps", "50", "--eval-every-episodes", "3",
          "--eval-weights", "3", "--eval-episodes", "1", "--checkpoint-every", "100", "--learning-starts", "100",
          "--batch-size", "32", "--hidden", "32", "32", "--seed", "4", "--no-progress"]
 
@@ -297,7 +297,8 @@ def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, 
     time.sleep(random.uniform(0.0, 2.0))  # a random point after the first checkpoint
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    # ~7 s of training remain after the first checkpoint, the signal comes within 2 s: finishing means it was lost
+    # ~1900 steps (~15 s here) of training remain after the first checkpoint, the signal comes within 2 s:
+    # finishing means it was lost
     assert proc.returncode != 0, "the run finished: the signal was not handled"
     if sig in (signal.SIGINT, signal.SIGTERM):  # unwinds cleanly: one line, exit code 130
         assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
@@ -305,7 +306,7 @@ def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, 
     assert done.returncode == 0, done.stderr
     rows = json.loads((out / "metrics.json").read_text())
     steps = [r["step"] for r in rows]
-    assert steps == sorted(set(steps)) and steps[-1] == 3000
+    assert steps == sorted(set(steps)) and steps[-1] == 2000
     assert [r["episode"] for r in rows][:-1] == list(range(3, 3 * len(rows) - 2, 3))
     assert len((out / "metrics.csv").read_text().strip().splitlines()) == len(rows) + 1
     assert not list(out.glob(".*.tmp")) and not list(out.glob("checkpoint*.tmp"))
