@@ -101,3 +101,15 @@ def test_ros_stack_on_shipped_bundle_moves_the_trade_off(tmp_path):
     finally:
         lis.close()
         procs.close()
+
+
+def test_episodes_per_omega_script_reports_each_omegas_episode_lengths(tmp_path):
+    script = [str(BIN / "python"), str(REPO / "scripts" / "episodes_per_omega.py")]
+    r = subprocess.run([*script, str(REPO / "bundles" / "Hopper-3x1"), "--omegas", "3", "--seeds", "10000",
+                        "--max-steps", "20"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = [line for line in r.stdout.splitlines() if "omega_0" in line]
+    assert [line.split(":")[0].strip() for line in rows] == ["omega_0 1.00", "omega_0 0.50", "omega_0 0.00"]
+    assert all("steps [20]" in line for line in rows), rows  # no fall in 20 steps: the cap ends each one
+    bad = subprocess.run([*script, str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "is not a directory" in bad.stderr and "Traceback" not in bad.stderr
