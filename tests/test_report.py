@@ -130,3 +130,29 @@ def test_the_studys_collected_runs_are_not_ignored_by_git():
 def test_report_refuses_a_bootstrap_of_no_resamples(tmp_path):
     res = run_cli("moma-report", tmp_path, "--bootstrap-reps", "0")
     assert res.returncode == 2 and "--bootstrap-reps must be >= 1, got 0" in res.stderr, res.stderr
+
+
+def test_the_readmes_comparison_table_is_the_studys_summary():
+    """The README's table of the paper's comparison says what results/paper-study/summary.csv says: seeds per
+    method, EUM mean (std) and HV; a method without finished runs shows a dash."""
+    from conftest import REPO
+    names = {"moma-td3": "MOMA-TD3", "moma-ddpg": "MOMA-DDPG", "outer-td3": "Outer-loop MA-TD3 (grid 5)",
+             "ind-td3": "IND MO-TD3"}
+    readme = (REPO / "README.md").read_text()
+    with open(REPO / "results" / "paper-study" / "summary.csv") as f:
+        summary = {r["algo"]: r for r in csv.DictReader(f) if r["task"] == TASK and r["algo"] in names}
+    for algo, name in names.items():
+        row = next(line for line in readme.splitlines() if line.startswith(f"| {name} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        r = summary.get(algo)
+        if r is None:
+            assert cells[1:4] == ["0", "—", "—"], row
+            continue
+        n, eum, hv = int(r["seeds"]), float(r["eum_mean"]), float(r["hv_mean"])
+        mant, exp = f"{hv:.2e}".split("e+")
+        want_hv = f"{mant}e{int(exp)}"
+        if n == 1:
+            assert cells[1:4] == ["1", f"{eum:.2f}", want_hv], row
+        else:
+            assert cells[1] == str(n) and cells[2] == f"{eum:.2f} ({float(r['eum_std']):.2f})", row
+            assert cells[3].startswith(want_hv + " ("), row
