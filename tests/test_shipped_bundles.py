@@ -42,12 +42,14 @@ def evaluations(tmp_path_factory):
         threads = str((expected or recorded).get("eval_threads") or 1)  # the thread count it was measured at
         cmd = [str(BIN / "moma-eval"), str(bundle), "--threads", threads, "--json", str(out / f"{bundle.name}.json"),
                "--png", str(out / f"{bundle.name}.png")]
-        procs[bundle.name] = (subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
-                              recorded, expected)
+        # stderr to a file, not a pipe: waiting on one process while another fills its pipe would block it
+        with open(out / f"{bundle.name}.err", "w") as err:
+            procs[bundle.name] = (subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), recorded, expected)
     results = {}
     try:
         for name, (proc, recorded, expected) in procs.items():
-            _, err = proc.communicate(timeout=1800)
+            proc.wait(timeout=1800)
+            err = (out / f"{name}.err").read_text()
             got = json.loads((out / f"{name}.json").read_text()) if proc.returncode == 0 else None
             results[name] = (proc.returncode, err, got, recorded, expected)
     finally:
