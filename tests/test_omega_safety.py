@@ -31,7 +31,7 @@ def test_ramp_walks_omega_in_steps_and_each_step_switches_all_agents_together(ro
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 50, 120, "50 steps")
-    r = subprocess.run([str(BIN / "moma-pref"), "0.1", "0.9", "--ramp", "1.0", "--rate", "20", "--wait", "20"],
+    r = subprocess.run([str(BIN / "moma-pref"), "0.1", "0.9", "--ramp", "4.0", "--rate", "5", "--wait", "20"],
                        env=procs.env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and "in 20 steps" in r.stdout, r.stdout + r.stderr
     target = tuple(np.float32([0.1, 0.9]).tolist())
@@ -54,10 +54,15 @@ def test_ramp_walks_omega_in_steps_and_each_step_switches_all_agents_together(ro
         given = [answers_per_stamp(lis.actions[i]) for i in range(2)]
     apart = [(s, given[0][s], given[1][s]) for s in common[:-1] if not given[0][s] & given[1][s]]
     assert len(apart) <= misses, apart
-    # the recorder saw every step in between (every control_dt), so none of the checks here ran on a sample
+    # The sim's own count above covers every step; the checks here run on what the recorder saw. A reliable
+    # reader that falls behind the writers' history (graph.LOCKSTEP, depth 100) loses samples for good, and the
+    # lockstep stack steps hundreds of times a second: a recorder starved for 0.6 s on a loaded CI machine missed
+    # 189 steps in a row. So the recorder must have seen most steps, not all; the ramp holds each of its points
+    # 200 ms, so that such a gap skips a few points, not half of them
     dt = int(np.diff(common).min())  # the control step
-    unseen = [s for s in range(common[0], common[-1] + 1, dt) if not (s in given[0] and s in given[1])]
-    assert len(unseen) <= misses, unseen[:10]
+    spanned = range(common[0], common[-1] + 1, dt)
+    unseen = [s for s in spanned if not (s in given[0] and s in given[1])]
+    assert len(unseen) <= len(spanned) / 2, (len(unseen), len(spanned))
     seen = [answers[0][s] for s in common]
     distinct = [w for k, w in enumerate(seen) if k == 0 or w != seen[k - 1]]
     assert distinct[0] == tuple(np.float32([0.9, 0.1]).tolist()) and distinct[-1] == target
@@ -65,8 +70,8 @@ def test_ramp_walks_omega_in_steps_and_each_step_switches_all_agents_together(ro
     assert firsts == sorted(firsts, reverse=True)  # monotone along the line, never back
     # every omega the team stepped with is one of the ramp's points (0.04 apart), none made up on the way; how
     # many of them a control step caught depends on the machine (a loaded CI stalled the stack 0.35 s once, and
-    # the team went from one point to one 7 points on): at least half of them, not one jump
-    points = ramp([0.9, 0.1], [0.1, 0.9], 1.0, 20)
+    # with points 50 ms apart the team went from one point to one 7 points on): at least half of them, not one jump
+    points = ramp([0.9, 0.1], [0.1, 0.9], 4.0, 5)
     off = [w for w in distinct[1:] if np.abs(points - w).max(axis=1).min() > 1e-6]  # float32 on the wire
     assert not off, off
     assert len(distinct) >= 10
