@@ -45,7 +45,8 @@ def main() -> None:
     import shutil
     import tempfile
 
-    from moma_ac.onnx_export import OnnxAgent, export_bundle
+    from moma_ac.onnx_agent import OnnxAgent
+    from moma_ac.onnx_export import export_bundle
     tmp = Path(tempfile.mkdtemp()) / "bundle"
     shutil.copytree(a.bundle, tmp)
     entry = export_bundle(tmp)[0]

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from conftest import REPO, run_cli
-from moma_ac import bundle, onnx_export, testbed
+from moma_ac import bundle, onnx_agent, onnx_export, testbed
 from moma_ac.networks import agent_action
 
 TASKS = ["HalfCheetah-2x3", "Hopper-3x1", "Walker2d-2x3"]
@@ -49,7 +49,7 @@ def test_onnx_matches_the_numpy_step(task, tmp_path):
         onnx.checker.check_model(model)
         assert [x.name for x in model.graph.input] == ["obs", "omega"] and [y.name for y in model.graph.output] == ["action"]
         assert all(x.type.tensor_type.shape.dim[0].dim_param == "batch" for x in model.graph.input)
-        session = onnx_export.OnnxAgent(path / entry["file"], entry["sha256"])
+        session = onnx_agent.OnnxAgent(path / entry["file"], entry["sha256"])
         n, d = agent.spec.obs_dim, agent.omega_dim
         low = np.array([-np.inf if lo is None else lo for lo, _ in agent.spec.clip], dtype=np.float32)
         high = np.array([np.inf if hi is None else hi for _, hi in agent.spec.clip], dtype=np.float32)
@@ -85,10 +85,10 @@ def test_onnx_refuses_a_file_that_does_not_match(tmp_path):
     path = shutil.copytree(REPO / "bundles" / "HalfCheetah-2x3", tmp_path / "b")
     entry = onnx_export.export_bundle(path)[0]
     with pytest.raises(MomaError, match="sha256"):
-        onnx_export.OnnxAgent(path / entry["file"], "0" * 64)
+        onnx_agent.OnnxAgent(path / entry["file"], "0" * 64)
     (path / "agent_0.onnx").write_bytes(b"not onnx")
     with pytest.raises(MomaError, match="onnxruntime cannot load it"):
-        onnx_export.OnnxAgent(path / "agent_0.onnx")
+        onnx_agent.OnnxAgent(path / "agent_0.onnx")
 
 
 def test_moma_export_onnx_writes_every_agent(tmp_path):

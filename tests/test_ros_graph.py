@@ -1,6 +1,6 @@
 """ROS graph tests: real sim and policy processes, each test on its own ROS_DOMAIN_ID."""
 import shutil
-
+import subprocess
 import time
 
 import numpy as np
@@ -30,16 +30,24 @@ def test_nodes_start_from_colcon_install_and_python_m(ros, actor_and_bundle):
     assert lis.episodes[0]["steps"] == 30 and procs.procs["sim"].wait(timeout=10) == 0
 
 
+def without_torch(cmd: list[str]) -> list[str]:
+    """[PY, -m, module, args...] run where `import torch` fails, as on a host without torch."""
+    assert cmd[:2] == [PY, "-m"], cmd
+    return [PY, str(REPO / "tests" / "without_torch.py"), *cmd[1:]]
+
+
 def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
+    """The sim and the policy nodes run where torch cannot be imported (a robot's computer needs numpy, not
+    torch) and give the offline evaluation's returns (torch's batched forward pass, in this process)."""
     procs, lis = ros
     _, path = actor_and_bundle
     omega, seed, steps, k = [0.7, 0.3], 5, 150, 2
-    procs.start("sim", sim_cmd(seed=seed, episodes=k, max_episode_steps=steps, preference=omega))
+    procs.start("sim", without_torch(sim_cmd(seed=seed, episodes=k, max_episode_steps=steps, preference=omega)))
     # 2 x 150 lockstep steps take well under a second once the agents answer: the listener must have the sim's
     # episode topic first, or the sim can be done (and gone) before discovery matched them
     lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
     for i in range(2):
-        procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=omega))
+        procs.start(f"agent_{i}", without_torch(policy_cmd(path, i, initial_preference=omega)))
     lis.wait_for(lambda: len(lis.episodes) == k, 90, f"{k} episodes")
     ros_returns = np.array([e["return"] for e in lis.episodes])
     assert all(e["deadline_misses"] == [0, 0] for e in lis.episodes)
@@ -344,3 +352,8 @@ def test_the_sim_owns_the_active_bundle(ros, actor_and_bundle, second_bundle):
     assert not missing.successful and "/nonexistent" in missing.reason
     assert param() == first
     lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_bundles") == "2", 10, "both refusals counted")
+
+
+def test_without_torch_really_has_no_torch():
+    r = subprocess.run(without_torch([PY, "-m", "moma_trainer.trainer_node"]), capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0 and "this host has no torch" in r.stderr, r.stdout + r.stderr

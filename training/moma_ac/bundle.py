@@ -3,6 +3,10 @@
 A directory: manifest.json + agent_<i>.safetensors (trunk + head i only). `load_agent(bundle, i)`
 reads the manifest and agent i's file and nothing else, verifies all of it, and returns a policy
 callable (obs_i, omega) -> action_i. Every failure is a BundleError naming the problem.
+
+Loading needs numpy and safetensors, not torch: a host that only runs policy nodes (numpy or onnxruntime
+backend) does without it. Torch is imported where it is used: writing a bundle, the batched `AgentPolicy.__call__`
+(evaluation), the ONNX export.
 """
 from __future__ import annotations
 
@@ -13,12 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
-from safetensors.torch import load as st_load, save as st_save
+from safetensors.numpy import load as st_load
 
 from .errors import MomaError
 from .io import atomic_write_json, new_temp_dir, replace_dir
-from .networks import agent_action, mlp_trunk
 from .testbed import AgentSpec, TaskSpec
 
 FORMAT = "moma-policy-bundle"
@@ -46,6 +48,8 @@ def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int
            config: dict | None = None, metrics: dict | None = None, front: list | None = None) -> Path:
     """Write a bundle atomically (temp dir + rename). `actor`: anything with `agent_modules(i)` and
     `hidden` (MultiHeadActor, IND's IndependentActors). Returns its path."""
+    from safetensors.torch import save as st_save
+
     out = Path(out)
     tmp = new_temp_dir(out)
     agents = []
@@ -114,14 +118,37 @@ def parse_manifest(text: bytes | str, where: str) -> dict:
 
 @dataclass
 class AgentPolicy:
-    """Agent i's decentralised policy: its observation and omega in, its torques out."""
+    """Agent i's decentralised policy: its observation and omega in, its torques out. The layers are numpy
+    arrays (step() needs nothing else); `trunk` and `head`, the torch modules, are built on first use."""
 
     manifest: dict
     index: int
     spec: AgentSpec
-    trunk: torch.nn.Module
-    head: torch.nn.Linear
+    layers: tuple = field(repr=False, compare=False)  # ((W [out, in], b [out]) float32): the trunk's Linears, the head
     _step_inputs: tuple | None = field(default=None, repr=False, compare=False)  # built by the first step()
+    _modules: tuple | None = field(default=None, repr=False, compare=False)  # (trunk, head), built on first use
+
+    @property
+    def trunk(self):
+        return self._torch_modules()[0]
+
+    @property
+    def head(self):
+        return self._torch_modules()[1]
+
+    def _torch_modules(self):
+        if self._modules is None:
+            import torch
+            from .networks import mlp_trunk
+
+            trunk = mlp_trunk(self.layers[0][0].shape[1], tuple(w.shape[0] for w, _ in self.layers[:-1]))
+            head = torch.nn.Linear(self.layers[-1][0].shape[1], self.layers[-1][0].shape[0])
+            with torch.no_grad():
+                for m, (w, b) in zip([*list(trunk)[::2], head], self.layers):  # mlp_trunk: Linear, ReLU, ...
+                    m.weight.copy_(torch.from_numpy(w))
+                    m.bias.copy_(torch.from_numpy(b))
+            self._modules = (trunk.eval(), head.eval())
+        return self._modules
 
     @property
     def input_obs_dim(self) -> int:
@@ -131,7 +158,10 @@ class AgentPolicy:
     def omega_dim(self) -> int:
         return int(self.manifest["omega_dim"])
 
-    def torch_forward(self, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    def torch_forward(self, obs, w):
+        """[B, input_obs_dim] and [B, d] torch tensors -> [B, act_dim]: networks.agent_action."""
+        from .networks import agent_action
+
         return agent_action(self.trunk, self.head, obs, w)
 
     def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
@@ -160,13 +190,11 @@ class AgentPolicy:
 
     def _step_plan(self):
         """(input row, [(W^T, b, out buffer)] of the trunk's Linear layers, the same for the head), float32."""
-        def layer(m: torch.nn.Linear):
-            return (np.ascontiguousarray(m.weight.detach().numpy().T), m.bias.detach().numpy().copy(),
-                    np.zeros(m.out_features, dtype=np.float32))
-        hidden = [layer(m) for m in list(self.trunk)[::2]]  # networks.mlp_trunk: Linear, ReLU, Linear, ReLU, ...
-        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(self.head)
+        def layer(w, b):
+            return np.ascontiguousarray(w.T), b.copy(), np.zeros(w.shape[0], dtype=np.float32)
+        hidden = [layer(w, b) for w, b in self.layers[:-1]]
+        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(*self.layers[-1])
 
-    @torch.no_grad()
     def __call__(self, obs_i, omega) -> np.ndarray:
         """obs_i [obs_dim] or [B, obs_dim] (own size or padded), omega [d] or [B, d] -> action [.., act_dim]."""
         obs = np.asarray(obs_i, dtype=np.float32)
@@ -181,7 +209,11 @@ class AgentPolicy:
             obs = np.pad(obs, ((0, 0), (0, self.input_obs_dim - obs.shape[1])))
         if w.shape[0] != obs.shape[0]:
             w = np.broadcast_to(w, (obs.shape[0], w.shape[1]))
-        a = self.torch_forward(torch.from_numpy(np.ascontiguousarray(obs)), torch.from_numpy(np.ascontiguousarray(w))).numpy()
+        import torch
+
+        with torch.no_grad():
+            a = self.torch_forward(torch.from_numpy(np.ascontiguousarray(obs)),
+                                   torch.from_numpy(np.ascontiguousarray(w))).numpy()
         return a[0] if single else a
 
 
@@ -222,18 +254,28 @@ def agent_from_bytes(m: dict, index: int, data: bytes, name: str) -> AgentPolicy
     obs_in, d = int(net["input_obs_dim"]), int(m["omega_dim"])
     spec = AgentSpec(entry["name"], tuple(entry["actuated_joints"]), tuple(tuple(p) for p in entry["observation"]),
                      _clip_from_json(entry["observation_clip"]))
-    trunk = mlp_trunk(obs_in + d, hidden)
-    head = torch.nn.Linear(hidden[-1], int(entry["act_dim"]))
-    try:
-        trunk.load_state_dict({k[len("trunk."):]: v for k, v in tensors.items() if k.startswith("trunk.")}, strict=True)
-        head.load_state_dict({k[len("head."):]: v for k, v in tensors.items() if k.startswith("head.")}, strict=True)
-    except RuntimeError as e:
-        first = str(e).strip().splitlines()[0]
-        raise BundleError(f"{name}: weights do not match the manifest's network ({first})") from None
+    layers = _network_layers(tensors, (obs_in + d, *hidden, int(entry["act_dim"])), name)
     if spec.obs_dim > obs_in or spec.act_dim != len(spec.actuated_joints):
         raise BundleError(f"manifest agent {index}: observation/action sizes are inconsistent")
-    trunk.eval(), head.eval()
-    return AgentPolicy(m, index, spec, trunk, head)
+    return AgentPolicy(m, index, spec, layers)
+
+
+def _network_layers(tensors: dict, dims: tuple[int, ...], name: str) -> tuple:
+    """((W, b) float32 per Linear layer: trunk.0, trunk.2, ..., head) of an agent file, checked against the
+    manifest's network dims (input, hidden..., actions) as strictly as torch's load_state_dict(strict=True)."""
+    layer_names = [f"trunk.{2 * k}" for k in range(len(dims) - 2)] + ["head"]  # networks.mlp_trunk's indices
+    shapes = {}
+    for k, layer in enumerate(layer_names):
+        shapes[f"{layer}.weight"], shapes[f"{layer}.bias"] = (dims[k + 1], dims[k]), (dims[k + 1],)
+    missing, unexpected = sorted(shapes.keys() - tensors.keys()), sorted(tensors.keys() - shapes.keys())
+    wrong = [f"{key} has shape {list(tensors[key].shape)}, the network needs {list(shape)}"
+             for key, shape in shapes.items() if key in tensors and tensors[key].shape != shape]
+    problem = (f"missing {', '.join(missing)}" if missing else f"unexpected {', '.join(unexpected)}" if unexpected
+               else wrong[0] if wrong else "")
+    if problem:
+        raise BundleError(f"{name}: weights do not match the manifest's network ({problem})")
+    return tuple((np.ascontiguousarray(tensors[f"{layer}.weight"], dtype=np.float32),
+                  np.ascontiguousarray(tensors[f"{layer}.bias"], dtype=np.float32)) for layer in layer_names)
 
 
 def load_team(bundle: str | Path) -> list[AgentPolicy]:

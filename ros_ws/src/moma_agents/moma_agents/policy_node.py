@@ -18,7 +18,6 @@ from array import array
 from pathlib import Path
 
 import numpy as np
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -77,7 +76,6 @@ class PolicyNode(LifecycleNode):
                                "without an observation", low=1)
         autostart = p("autostart", True, "configure and activate at start-up (false: wait for the lifecycle "
                       "transitions, e.g. from moma-stack or `ros2 lifecycle set`)")
-        torch.set_num_threads(1)  # torch only loads the bundle here (the per-message step is numpy): no thread pool
         self.counters = Counters(graph.status_name(self))
         self.done = Future()  # completed by the shutdown transition: the process exits
         self.policy = None  # set by configure
@@ -205,7 +203,7 @@ class PolicyNode(LifecycleNode):
         """(padded clipped observation, omega) -> action, by the configured backend."""
         if self.backend == "numpy":
             return policy.step
-        from moma_ac.onnx_export import OnnxAgent
+        from moma_ac.onnx_agent import OnnxAgent
         entry = policy.manifest["agents"][self.index].get("onnx")
         if entry is None:
             raise MomaError(f"bundle {str(path)!r} has no ONNX files (moma-export --onnx)")
