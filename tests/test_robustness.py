@@ -5,6 +5,7 @@ import random
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -210,6 +211,31 @@ def test_policy_nodes_serve_a_restarted_sim(ros, actor_and_bundle):
     assert all(procs.procs[f"agent_{i}"].poll() is None for i in range(2))
 
 
+def test_ctrl_c_mid_stepping_exits_cleanly(ros, actor_and_bundle):
+    """SIGINT while the lockstep stack steps flat out: every node exits 0 without a traceback. rclpy's own
+    handler shut the context down under a running callback, and the sim exited 1 with a FATAL traceback
+    (4 of 6 tries by hand); the nodes now stop between callbacks."""
+    procs, lis = ros
+    _, path = actor_and_bundle
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    for k in range(3):  # a race: more than one try
+        seen = len(lis.actions[0])
+        sim = procs.start(f"sim{k}", sim_cmd(episodes=0, max_episode_steps=100000, seed=k))
+        lis.wait_for(lambda: len(lis.actions[0]) > seen + 100, 60, f"sim {k} stepping")
+        os.killpg(sim.pid, signal.SIGINT)
+        assert sim.wait(timeout=20) == 0, procs.log(f"sim{k}")
+        assert "Traceback" not in procs.log(f"sim{k}") and "FATAL" not in procs.log(f"sim{k}"), procs.log(f"sim{k}")
+    sim = procs.start("sim_last", sim_cmd(episodes=0, max_episode_steps=100000))
+    seen = len(lis.actions[0])
+    lis.wait_for(lambda: len(lis.actions[0]) > seen + 100, 60, "the last sim stepping")
+    for i in range(2):  # the agents, mid-answering
+        os.killpg(procs.procs[f"agent_{i}"].pid, signal.SIGINT)
+    for i in range(2):
+        assert procs.procs[f"agent_{i}"].wait(timeout=20) == 0, procs.log(f"agent_{i}")
+        assert "Traceback" not in procs.log(f"agent_{i}"), procs.log(f"agent_{i}")
+
+
 def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
     env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
@@ -279,6 +305,48 @@ def test_stack_launcher_stops_every_node_when_signalled(actor_and_bundle, sig):
         if stack.poll() is None:
             os.killpg(stack.pid, signal.SIGKILL)
             stack.wait()
+
+
+def _gone(pid: int) -> bool:
+    """Exited (a zombie counts: an orphan's reaper is whoever PID 1 is here)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def test_a_killed_stack_takes_its_nodes_with_it(actor_and_bundle):
+    """The nodes run in sessions of their own, so a launcher that dies without stopping them (SIGKILL, the OOM
+    killer) used to leave them running: a test run found a sim orphaned that way. Each node is now
+    interrupted when its launcher dies, however it dies."""
+    _, path = actor_and_bundle
+    env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "PYTHONUNBUFFERED": "1"}
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--bundle", str(path), "--max-episode-steps", "100000"],
+                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    lines, pids = [], []
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and not (lines and "configured and active" in lines[-1]):
+            lines.append(stack.stdout.readline())
+            if lines[-1].startswith("[stack] started "):
+                pids.append(int(lines[-1].split("pid ")[1].rstrip(")\n")))
+        assert len(pids) == 3 and "configured and active" in lines[-1], lines
+        os.kill(stack.pid, signal.SIGKILL)  # the launcher only: no chance to stop anything itself
+        stack.wait(timeout=10)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not all(_gone(pid) for pid in pids):
+            time.sleep(0.05)  # polling /proc: no event tells this process that another's orphan exited
+        assert all(_gone(pid) for pid in pids), [pid for pid in pids if not _gone(pid)]
+    finally:
+        if stack.poll() is None:
+            os.killpg(stack.pid, signal.SIGKILL)
+            stack.wait()
+        for pid in pids:  # by pid, whatever happened above
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
 
 
 # --- 4. interrupted training --------------------------------------------------------------------

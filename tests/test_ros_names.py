@@ -14,7 +14,8 @@ from moma_common import graph
 
 def robot_cmds(bundle, namespace):
     """A stack started by hand, ROS-style: every node moved by `-r __ns:=`, nothing else."""
-    sim = [PY, "-m", "moma_sim.sim_node", *ros_args({"max_episode_steps": 100000}, namespace=namespace)]
+    sim = [PY, "-m", "moma_sim.sim_node", *ros_args({"max_episode_steps": 100000, "mode": "realtime"},
+                                                       namespace=namespace)]
     agents = [[PY, "-m", "moma_agents.policy_node",
                *ros_args({"bundle": str(bundle), "agent": i}, graph.policy_node_name(i), namespace)] for i in range(2)]
     return sim, agents
@@ -27,8 +28,10 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
     lis = {ns: Listener(int(procs.env["ROS_DOMAIN_ID"]), 2, ns) for ns in ("/robot1", "/robot2")}
     try:
+        # realtime (20 Hz): two lockstep stacks stepping flat out beside this process's three listeners starved
+        # them on 2 cores (a wait for 50 steps took 26 s of its 30), and nothing here is about lockstep
         procs.start("stack1", [str(BIN / "moma-stack"), "up", "--bundle", str(path), "--namespace", "/robot1",
-                               "--max-episode-steps", "100000"])
+                               "--max-episode-steps", "100000", "--mode", "realtime"])
         sim, agents = robot_cmds(path, "/robot2")
         procs.start("sim2", sim)
         for i, cmd in enumerate(agents):

@@ -49,19 +49,28 @@ class Driver:
             missing = [n for n in missing if self.state(n, timeout=1.0) is None]
         return missing
 
-    def transition(self, names: list[str], label: str, timeout: float = 30.0, alive=lambda: True) -> list[str]:
+    def transition(self, names: list[str], label: str, timeout: float = 30.0, alive=lambda: True,
+                   exited=lambda name: False) -> list[str]:
         """Ask every node in `names` for the transition at once; returns the nodes that did not reach its goal
-        state. A change_state whose answer was lost is judged by the node's state afterwards."""
+        state. A change_state whose answer was lost is judged by the node's state afterwards. `exited(name)`:
+        the node's process is gone, which after `shutdown` is the goal reached: neither waited for nor asked
+        (a node that exits right after answering can lose the answer, and a dead node answers nothing)."""
         futs = {n: self.clients[n][1].call_async(ChangeState.Request(transition=Transition(label=label)))
                 for n in names}
-        self._wait(list(futs.values()), timeout, alive)
+        deadline = time.monotonic() + timeout
+        while (any(not f.done() and not exited(n) for n, f in futs.items()) and time.monotonic() < deadline
+               and alive()):
+            self.executor.spin_once(timeout_sec=0.05)
         failed = []
         for n, f in futs.items():
             if f.done() and f.result().success:
                 continue
             if not f.done():
                 self.clients[n][1].remove_pending_request(f)
-            if self.state(n) != GOAL[label]:
+            if exited(n):
+                if label != "shutdown":
+                    failed.append(n)
+            elif self.state(n) != GOAL[label]:
                 failed.append(n)
         return failed
 

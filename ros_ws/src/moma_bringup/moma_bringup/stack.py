@@ -14,6 +14,8 @@ nodes' defaults, then the file, then the flags given (the later wins, as rcl app
 from __future__ import annotations
 
 import argparse
+import ctypes
+import functools
 import os
 import signal
 import subprocess
@@ -135,7 +137,7 @@ def up(args) -> int:
     procs, forwarders = [], []
     for name, cmd in cmds:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=stops_with_this_launcher())
         forwarders.append(threading.Thread(target=forward, args=(name, proc.stdout), daemon=True))
         forwarders[-1].start()
         procs.append((name, proc))
@@ -155,10 +157,16 @@ def up(args) -> int:
             signal.signal(sig, signal.SIG_IGN)
         return 130
     finally:
-        if driver is not None:  # the shutdown transition: each agent stops answering and exits by itself
-            driver.transition([n for n in driver.clients], "shutdown", timeout=3.0)
+        # the sim first: nothing waits on it. Then the agents' shutdown transition: each finalizes and exits by
+        # itself; an agent whose process is gone is not waited for (its answer can be lost as it exits)
+        interrupted = interrupt([proc for name, proc in procs if not name.startswith("agent_")])
+        if driver is not None:
+            by_node = {graph.policy_node_name(int(name.split("_")[1])): proc for name, proc in procs
+                       if name.startswith("agent_")}
+            driver.transition(list(driver.clients), "shutdown", timeout=3.0,
+                              exited=lambda node: by_node[node].poll() is not None)
             driver.close()
-        stop(procs)
+        stop(procs, interrupted=interrupted)
         for t in forwarders:  # the nodes' last lines (their shutdown) are printed before the launcher exits
             t.join(timeout=2.0)
 
@@ -189,6 +197,25 @@ def bring_up(driver: Driver, procs) -> int:
 LIFECYCLE_WAIT_S = 60.0  # an agent's start-up (importing torch, rclpy) takes seconds on a loaded machine
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _signal_when_parent_dies(parent: int, libc) -> None:
+    """In the child, before exec: SIGINT when the launcher dies. The nodes run in sessions of their own (a
+    terminal's Ctrl-C reaches the launcher only, which stops them in order); without this a launcher killed
+    with SIGKILL, or by the OOM killer, would leave them running."""
+    libc.prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+    if os.getppid() != parent:  # the launcher died before prctl took effect
+        os._exit(1)
+
+
+def stops_with_this_launcher():
+    """preexec_fn for the nodes: on Linux, each is interrupted when this process dies, however it dies."""
+    if not sys.platform.startswith("linux"):
+        return None
+    return functools.partial(_signal_when_parent_dies, os.getpid(), ctypes.CDLL(None, use_errno=True))
+
+
 def agent_exit_code(node_name: str) -> int:
     return 10 + int(node_name.split("_")[1])
 
@@ -216,10 +243,19 @@ def wait_for_exit(procs) -> int:
         time.sleep(0.1)
 
 
-def stop(procs, grace: float = 5.0) -> None:
-    for _, proc in procs:
+def interrupt(procs) -> set[int]:
+    """SIGINT to each process still running; their pids."""
+    sent = set()
+    for proc in procs:
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
+            sent.add(proc.pid)
+    return sent
+
+
+def stop(procs, grace: float = 5.0, interrupted: set[int] = frozenset()) -> None:
+    """SIGINT (once: a second one would cut a node's clean shutdown short), then SIGKILL after `grace` s."""
+    interrupt([proc for _, proc in procs if proc.pid not in interrupted])
     deadline = time.monotonic() + grace
     for _, proc in procs:
         try:

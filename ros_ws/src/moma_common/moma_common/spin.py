@@ -1,11 +1,15 @@
 """`run_node`: the one main() body of every MOMA node (EventsExecutor, clean shutdown, exit codes)."""
 from __future__ import annotations
 
+import signal
 import sys
 
 import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class StartupError(Exception):
@@ -23,7 +27,13 @@ def check_parameters(node) -> None:
 def run_node(node_factory, args=None) -> int:
     from rclpy.experimental import EventsExecutor  # lean executor: several times the default's message rate
 
-    rclpy.init(args=args)
+    # Ctrl-C / SIGTERM only set a flag that the loop below checks between callbacks. rclpy's own handlers shut
+    # the context down at once, from wherever the signal lands: a callback then publishing on the dead context
+    # raised, and a lockstep sim stopped with Ctrl-C exited 1 with a FATAL traceback (4 of 6 tries)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, lambda signum, frame: stop.append(signum))
     code, node = 0, None
     try:
         node = node_factory()
@@ -33,7 +43,7 @@ def run_node(node_factory, args=None) -> int:
         done = getattr(node, "done", None)  # an rclpy Future a node completes with its exit code
         # spin_once with a timeout, not spin_until_future_complete(done): in this rclpy the latter
         # blocks without a timeout and never runs timers (seen with EventsExecutor, rclpy 7.1.6)
-        while rclpy.ok() and not (done is not None and done.done()):
+        while not stop and rclpy.ok() and not (done is not None and done.done()):
             executor.spin_once(timeout_sec=0.1)
         if done is not None and done.done():
             code = int(done.result() or 0)
