@@ -175,6 +175,34 @@ def test_relabel_draws_from_the_preference_prior():
     assert abs(many[:, 0].mean().item() - 1 / 3) < 0.01 and abs(many[:, 0].var().item() - 8 / 252) < 0.003
 
 
+def test_the_uniform_mixture_trains_the_extremes_the_prior_starves():
+    """--preference-uniform U: each omega uniform with probability U, else Dirichlet(alpha); U = 0 draws, draw for
+    draw, what it drew before the option existed (runs and their resumes stay bit-exact)."""
+    from moma_ac.preferences import sample_simplex
+    b = {"w": torch.zeros(20000, 2)}
+    for draw in (lambda u: relabel_preferences(b, 1.0, torch.Generator().manual_seed(1), (2, 4), u)["w"][:, 0].numpy(),
+                 lambda u: sample_simplex(np.random.default_rng(1), 2, size=20000, alpha=(2, 4), uniform=u)[:, 0]):
+        prior, mixed = draw(0.0), draw(0.25)
+        # P(omega_0 > 0.95): Beta(2, 4) ~1.5e-5; uniform 0.05, so the mixture 0.25 * 0.05 = 0.0125
+        assert (prior > 0.95).mean() < 0.001 and abs((mixed > 0.95).mean() - 0.0125) < 0.004
+        assert abs(mixed.mean() - (0.75 / 3 + 0.25 / 2)) < 0.01  # the mixture's mean
+    assert torch.equal(relabel_preferences(b, 1.0, torch.Generator().manual_seed(1), (2, 4))["w"],
+                       relabel_preferences(b, 1.0, torch.Generator().manual_seed(1), (2, 4), 0.0)["w"])
+    rng_a, rng_b = np.random.default_rng(3), np.random.default_rng(3)
+    assert np.array_equal(rng_a.dirichlet([2.0, 4.0]).astype(np.float32), sample_simplex(rng_b, 2, alpha=(2, 4)))
+    single = sample_simplex(np.random.default_rng(4), 2, alpha=(2, 4), uniform=0.5)
+    assert single.shape == (2,) and abs(single.sum() - 1) < 1e-6
+
+
+def test_the_uniform_mixture_needs_a_prior_and_a_fraction_below_one():
+    spec = testbed.task_spec("HalfCheetah-2x3")
+    for alpha, u, needle in (((), 0.25, "give preference_alpha too"), ((2, 4), 1.0, "fraction in"),
+                             ((2, 4), -0.1, "fraction in")):
+        with pytest.raises(MomaError, match=needle):
+            make_algo("moma-td3", spec, make_config("moma-td3", preference_alpha=alpha, preference_uniform=u))
+    make_algo("moma-td3", spec, make_config("moma-td3", preference_alpha=(2, 4), preference_uniform=0.25))
+
+
 def test_preference_prior_must_be_one_positive_integer_per_objective():
     spec = testbed.task_spec("HalfCheetah-2x3")
     for bad in ((2,), (2, 0), (2, 4, 1)):

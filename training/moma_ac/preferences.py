@@ -7,15 +7,27 @@ from .errors import MomaError
 
 
 def sample_simplex(rng: np.random.Generator, n_objectives: int, size: int | None = None,
-                   alpha: tuple[int, ...] = ()) -> np.ndarray:
-    """Dirichlet(alpha) on the simplex, uniform (alpha = 1, ..., 1) when alpha is empty; float32, [d] or [size, d]."""
-    return rng.dirichlet(np.asarray(alpha or np.ones(n_objectives), dtype=np.float64), size=size).astype(np.float32)
+                   alpha: tuple[int, ...] = (), uniform: float = 0.0) -> np.ndarray:
+    """Dirichlet(alpha) on the simplex, uniform (alpha = 1, ..., 1) when alpha is empty; float32, [d] or [size, d].
+    uniform > 0: each draw is uniform instead with that probability (the mixture trains the extremes, where a
+    Dirichlet with every alpha > 1 has zero density). uniform = 0 draws exactly what it drew before it existed."""
+    w = rng.dirichlet(np.asarray(alpha or np.ones(n_objectives), dtype=np.float64), size=size)
+    if uniform > 0:
+        flat = rng.dirichlet(np.ones(n_objectives), size=size)
+        pick = rng.random(size) < uniform
+        w = np.where(np.asarray(pick)[..., None] if size is not None else pick, flat, w)
+    return w.astype(np.float32)
 
 
-def check_alpha(alpha: tuple[int, ...], n_objectives: int) -> None:
-    """A training preference prior: empty (uniform) or one positive integer per objective."""
+def check_alpha(alpha: tuple[int, ...], n_objectives: int, uniform: float = 0.0) -> None:
+    """A training preference prior: empty (uniform) or one positive integer per objective, mixed with the uniform
+    prior at a fraction in [0, 1) that needs a prior to mix with."""
     if alpha and (len(alpha) != n_objectives or any(int(a) != a or a < 1 for a in alpha)):
         raise MomaError(f"preference_alpha needs {n_objectives} positive integers (one per objective), got {list(alpha)}")
+    if not 0 <= uniform < 1:
+        raise MomaError(f"preference_uniform is a fraction in [0, 1), got {uniform}")
+    if uniform > 0 and not alpha:
+        raise MomaError("preference_uniform mixes the uniform prior into --preference-alpha's: give preference_alpha too")
 
 
 def equally_spaced(n: int, n_objectives: int) -> np.ndarray:

@@ -185,7 +185,8 @@ class Trainer:
         """One training episode with one omega. Returns its undiscounted vector return."""
         cfg, st = self.algo_config, self.state
         if self.fixed_omega is None:
-            w = sample_simplex(self.rng, self.spec.n_objectives, alpha=self.algo_config.preference_alpha)
+            w = sample_simplex(self.rng, self.spec.n_objectives, alpha=self.algo_config.preference_alpha,
+                               uniform=self.algo_config.preference_uniform)
         else:
             w = np.ones(1, dtype=np.float32)
         w_t = torch.from_numpy(w).unsqueeze(0).to(self.device)

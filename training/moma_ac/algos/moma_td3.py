@@ -55,6 +55,8 @@ class TD3Config:
     """fraction of each minibatch whose stored omega is replaced by a fresh one from the preference prior (0 = the paper)"""
     preference_alpha: tuple[int, ...] = ()
     """training preference prior Dirichlet(alpha), integers, one per objective, for episodes and relabelling (empty = uniform, the paper)"""
+    preference_uniform: float = 0.0
+    """fraction of the training omegas (episodes and relabelled rows) drawn uniform instead of from Dirichlet(alpha): trains the simplex's extremes"""
     objective_norm: str = "none"
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
     update_precision: str = "float32"
@@ -93,8 +95,9 @@ def pick_target(q_next: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
 
 
 def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator,
-                        alpha: tuple[int, ...] = ()) -> dict[str, torch.Tensor]:
-    """Replace the omega of the first round(fraction * B) rows by fresh Dirichlet(alpha) samples (alpha empty: 1).
+                        alpha: tuple[int, ...] = (), uniform: float = 0.0) -> dict[str, torch.Tensor]:
+    """Replace the omega of the first round(fraction * B) rows by fresh Dirichlet(alpha) samples (alpha empty: 1),
+    each drawn uniform instead with probability `uniform` (preferences.sample_simplex's mixture).
 
     Valid off-policy: the critic learns Q(o, a, w) of pi(., w) for any w from any transition, since the
     stored reward is the vector, and the target uses pi'(o', w) for the new w. Rows are already a
@@ -103,10 +106,18 @@ def relabel_preferences(b: dict[str, torch.Tensor], fraction: float, generator,
     k = round(fraction * b["w"].shape[0])
     if k == 0:
         return b
-    alpha = alpha or (1,) * b["w"].shape[1]
-    e = -torch.rand(k, sum(alpha), generator=generator, device=b["w"].device).clamp_min(1e-12).log()  # Exp(1) draws
-    g = torch.stack([part.sum(1) for part in e.split(list(alpha), dim=1)], dim=1)  # Gamma(alpha_j)
-    return {**b, "w": torch.cat([g / g.sum(1, keepdim=True), b["w"][k:]])}
+    d, device = b["w"].shape[1], b["w"].device
+
+    def dirichlet(a: tuple[int, ...]) -> torch.Tensor:
+        e = -torch.rand(k, sum(a), generator=generator, device=device).clamp_min(1e-12).log()  # Exp(1) draws
+        g = torch.stack([part.sum(1) for part in e.split(list(a), dim=1)], dim=1)  # Gamma(a_j)
+        return g / g.sum(1, keepdim=True)
+
+    w = dirichlet(alpha or (1,) * d)
+    if uniform > 0:
+        flat = dirichlet((1,) * d)
+        w = torch.where((torch.rand(k, 1, generator=generator, device=device) < uniform), flat, w)
+    return {**b, "w": torch.cat([w, b["w"][k:]])}
 
 
 def objective_weights(reward: torch.Tensor, norm: str) -> torch.Tensor | None:
@@ -140,7 +151,7 @@ class MOMATD3:
     def __init__(self, obs_dim: int, act_dims: tuple[int, ...], n_objectives: int, config: TD3Config,
                  generator: torch.Generator | None = None, device: torch.device | str = "cpu"):
         """generator: on `device` (the update's noise and relabelling draw from it)."""
-        check_alpha(config.preference_alpha, n_objectives)
+        check_alpha(config.preference_alpha, n_objectives, config.preference_uniform)
         self.cfg, self.device = config, torch.device(device)
         self.n_agents, self.n_objectives = len(act_dims), n_objectives
         # initialised on the CPU (the same weights for a seed on every device), then moved
@@ -228,7 +239,8 @@ class MOMATD3:
         """One TD3 update. Returns critic_loss (and actor_loss on delayed steps) as floats, and q_mean: Q1's
         mean per objective over the batch, a [d] tensor left on its device (read only when logged)."""
         if self.cfg.preference_relabel > 0:
-            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, self.cfg.preference_alpha)
+            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, self.cfg.preference_alpha,
+                                    self.cfg.preference_uniform)
         self.critic_opt.zero_grad(set_to_none=True)
         with self.precision():
             q, loss_c = self.critic_values_and_loss(b)
