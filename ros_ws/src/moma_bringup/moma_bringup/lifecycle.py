@@ -26,15 +26,16 @@ class Driver:
         self.clients = {n: (self.node.create_client(GetState, f"{n}/get_state"),
                             self.node.create_client(ChangeState, f"{n}/change_state")) for n in node_names}
 
-    def _wait(self, futures, timeout: float, alive=lambda: True) -> None:
+    def _wait(self, waiting, timeout: float, alive=lambda: True) -> None:
+        """Spin while waiting() holds, up to `timeout` s, and while alive()."""
         deadline = time.monotonic() + timeout
-        while not all(f.done() for f in futures) and time.monotonic() < deadline and alive():
+        while waiting() and time.monotonic() < deadline and alive():
             self.executor.spin_once(timeout_sec=0.05)
 
     def state(self, name: str, timeout: float = 3.0) -> str | None:
         get, _ = self.clients[name]
         fut = get.call_async(GetState.Request())
-        self._wait([fut], timeout)
+        self._wait(lambda: not fut.done(), timeout)
         if not fut.done():
             get.remove_pending_request(fut)
             return None
@@ -57,10 +58,7 @@ class Driver:
         (a node that exits right after answering can lose the answer, and a dead node answers nothing)."""
         futs = {n: self.clients[n][1].call_async(ChangeState.Request(transition=Transition(label=label)))
                 for n in names}
-        deadline = time.monotonic() + timeout
-        while (any(not f.done() and not exited(n) for n, f in futs.items()) and time.monotonic() < deadline
-               and alive()):
-            self.executor.spin_once(timeout_sec=0.05)
+        self._wait(lambda: any(not f.done() and not exited(n) for n, f in futs.items()), timeout, alive)
         failed = []
         for n, f in futs.items():
             if f.done() and f.result().success:

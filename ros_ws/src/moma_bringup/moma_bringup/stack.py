@@ -135,9 +135,10 @@ def up(args) -> int:
     for sig in STOP_SIGNALS:
         signal.signal(sig, _interrupt)
     procs, forwarders = [], []
+    preexec = stops_with_this_launcher()
     for name, cmd in cmds:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True, preexec_fn=stops_with_this_launcher())
+                                start_new_session=True, preexec_fn=preexec)
         forwarders.append(threading.Thread(target=forward, args=(name, proc.stdout), daemon=True))
         forwarders[-1].start()
         procs.append((name, proc))
@@ -194,7 +195,7 @@ def bring_up(driver: Driver, procs) -> int:
     return 0
 
 
-LIFECYCLE_WAIT_S = 60.0  # an agent's start-up (importing torch, rclpy) takes seconds on a loaded machine
+LIFECYCLE_WAIT_S = 60.0  # an agent's start-up (imports, rclpy, discovery) takes seconds on a loaded machine
 
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
