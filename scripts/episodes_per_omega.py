@@ -3,6 +3,14 @@ length of each deterministic episode (a fall ends one before --max-steps) and it
 policy falls or stands still, which consistency alone does not say:
 
     python scripts/episodes_per_omega.py bundles/Walker2d-2x3 [--omegas 11] [--seeds 10000 10001]
+
+With --gammas G ... (two objectives) it also scores every omega's policy at every omega w by w's utility of its
+G-discounted return (what TD3 maximises) and of its plain return (G = 1, what EUM scores), and prints for each w
+the own policy's score against the best policy's, 1 - regret / |best| (own / best where best > 0). Near 1
+discounted but low undiscounted says the critic's horizon, not the actor, makes that omega underdeliver (falling
+early costs little once discounted), and which omega's policy would serve it better:
+
+    python scripts/episodes_per_omega.py bundles/Walker2d-2x3 --gammas 0.99 0.995 0.999 1
 """
 from __future__ import annotations
 
@@ -12,12 +20,32 @@ import sys
 import numpy as np
 
 
+def discounted(rewards: np.ndarray, gamma: float) -> np.ndarray:
+    """[T, d] per-step rewards -> [d] sum_t gamma^t r_t."""
+    return gamma ** np.arange(len(rewards)) @ rewards
+
+
+def print_scores(omegas: np.ndarray, episodes: list[list[np.ndarray]], gammas: list[float]) -> None:
+    print(f"own policy's score at each omega, 1 - regret / |best| against the best of {len(omegas)} policies "
+          "(in brackets: the best policy's omega_0)")
+    print("  omega_0  " + "  ".join(f"gamma {g:<6g}" for g in gammas))
+    for i, w in enumerate(omegas):
+        cells = []
+        for g in gammas:
+            utility = np.array([np.mean([w @ discounted(r, g) for r in runs]) for runs in episodes])
+            best = int(np.argmax(utility))
+            cells.append(f"{1 - (utility[best] - utility[i]) / abs(utility[best]):5.2f} ({omegas[best][0]:.1f})")
+        print(f"  {w[0]:.2f}     " + "  ".join(f"{c:12s}" for c in cells))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("bundle")
     p.add_argument("--omegas", type=int, default=11)
     p.add_argument("--seeds", type=int, nargs="+", default=[10000, 10001], help="episode start seeds (reset)")
     p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--gammas", type=float, nargs="+", default=[],
+                   help="also score each omega's policy at every omega under these discounts (1 = plain returns)")
     a = p.parse_args()
     import torch
 
@@ -32,19 +60,27 @@ def main() -> None:
     except MomaError as e:
         print(f"episodes_per_omega: error: {e}", file=sys.stderr)
         sys.exit(2)
+    if a.gammas and testbed.task_spec(task).n_objectives != 2:
+        print("episodes_per_omega: error: --gammas needs a two-objective task", file=sys.stderr)
+        sys.exit(2)
     print(f"{task}: episode steps (of {a.max_steps}) and mean returns per omega, seeds {a.seeds}")
-    for w0 in np.linspace(1.0, 0.0, a.omegas):
-        omega = np.array([[w0, 1.0 - w0]], dtype=np.float32)
-        steps, returns = [], []
+    omegas = np.array([[w0, 1.0 - w0] for w0 in np.linspace(1.0, 0.0, a.omegas)])
+    episodes = []  # per omega's policy: one [T, d] reward array per seed
+    for omega in omegas:
+        runs = []
         for seed in a.seeds:
             env = testbed.make(task, max_episode_steps=a.max_steps)
-            obs, ret, n, done = env.reset_arrays(seed=seed).astype(np.float32), 0.0, 0, False
+            obs, done, rewards = env.reset_arrays(seed=seed).astype(np.float32), False, []
             while not done:
-                obs, r, term, trunc = env.step_arrays(policy(obs[None], omega)[0])
-                obs, ret, n, done = obs.astype(np.float32), ret + r, n + 1, term or trunc
-            steps.append(n)
-            returns.append(ret)
-        print(f"  omega_0 {w0:.2f}: steps {steps}, returns {np.round(np.mean(returns, axis=0), 1).tolist()}")
+                obs, r, term, trunc = env.step_arrays(policy(obs[None], omega[None].astype(np.float32))[0])
+                obs, done = obs.astype(np.float32), term or trunc
+                rewards.append(r)
+            runs.append(np.asarray(rewards, dtype=np.float64))
+        episodes.append(runs)
+        returns = np.mean([r.sum(axis=0) for r in runs], axis=0)
+        print(f"  omega_0 {omega[0]:.2f}: steps {[len(r) for r in runs]}, returns {np.round(returns, 1).tolist()}")
+    if a.gammas:
+        print_scores(omegas, episodes, a.gammas)
 
 
 if __name__ == "__main__":

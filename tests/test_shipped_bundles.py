@@ -117,14 +117,17 @@ def test_episodes_per_omega_script_reports_each_omegas_episode_lengths(tmp_path)
     assert bad.returncode == 2 and "is not a directory" in bad.stderr and "Traceback" not in bad.stderr
 
 
-def test_discounted_per_omega_script_scores_each_omegas_policy_against_the_best(tmp_path):
-    script = [str(BIN / "python"), str(REPO / "scripts" / "discounted_per_omega.py")]
+
+def test_episodes_per_omega_scores_each_omegas_policy_against_the_best_under_each_discount(tmp_path):
+    script = [str(BIN / "python"), str(REPO / "scripts" / "episodes_per_omega.py")]
     r = subprocess.run([*script, str(REPO / "bundles" / "Walker2d-2x3"), "--omegas", "3", "--seeds", "10000",
                         "--max-steps", "30", "--gammas", "0.9", "1"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    rows = [line.split() for line in r.stdout.splitlines() if line.strip().startswith(("1.00", "0.50", "0.00"))]
+    table = r.stdout[r.stdout.index("1 - regret"):].splitlines()
+    rows = [line.split() for line in table if line.strip().startswith(("1.00", "0.50", "0.00"))]
     assert [row[0] for row in rows] == ["1.00", "0.50", "0.00"], r.stdout
-    scores = [float(row[i]) for row in rows for i in (2, 4)]  # "1.00 [30] 0.97 (0.5) 1.00 (0.5)"
-    assert all(s <= 1.0 for s in scores) and any(s == 1.0 for s in scores), r.stdout  # each row's best scores 1
-    bad = subprocess.run([*script, str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "is not a directory" in bad.stderr and "Traceback" not in bad.stderr
+    scores = [float(row[i]) for row in rows for i in (1, 3)]  # "0.50  0.97 (1.0)  1.00 (0.5)"
+    assert all(s <= 1.0 for s in scores) and any(s == 1.0 for s in scores), r.stdout  # the best scores 1
+    cheetah = subprocess.run([*script, str(REPO / "bundles" / "HalfCheetah-2x3"), "--omegas", "2", "--max-steps", "5",
+                             "--gammas", "1"], capture_output=True, text=True, timeout=120)
+    assert cheetah.returncode == 0 and "1 - regret" in cheetah.stdout, cheetah.stderr
