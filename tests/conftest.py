@@ -12,6 +12,29 @@ BIN = Path(sys.executable).parent
 torch.set_num_threads(1)
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "background(*names): the test checks these jobs of tests/background.py")
+
+
+def pytest_collection_finish(session):
+    """Start the long jobs that the selected tests check, in the background (tests/background.py)."""
+    import background
+    if session.config.option.collectonly:
+        return
+    names = list(dict.fromkeys(n for item in session.items for m in item.iter_markers("background") for n in m.args))
+    unknown = set(names) - set(background.JOBS)
+    if unknown:
+        raise pytest.UsageError(f"unknown background jobs: {sorted(unknown)}")
+    background.SUITE.append(background.Jobs(background.JOBS, Path(sys.executable)))
+    background.SUITE[0].start(names)  # in the order of the tests that check them
+
+
+def pytest_sessionfinish(session):
+    import background
+    for jobs in background.SUITE:
+        jobs.stop()
+
+
 def run_cli(*args, timeout=300, **kw):
     """Run a console script of the project's venv; returns CompletedProcess with text output."""
     return subprocess.run([str(BIN / args[0]), *map(str, args[1:])], capture_output=True, text=True,

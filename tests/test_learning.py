@@ -4,45 +4,14 @@ evaluation."""
 import json
 
 import numpy as np
+import pytest
 
+from background import finished
 from moma_ac.algos import make_config
-from moma_ac.evaluation import evaluate, random_policy
 from moma_ac.training import RunConfig, Trainer
 
-SHORT = dict(task="HalfCheetah-2x3", eval_weights=11, eval_episodes=2, max_episode_steps=200)
-LEARN = dict(learning_starts=5_000, hidden=(128, 128), learning_rate=1e-3)  # a small, fast learner for CI
-LEARN_STEPS = 40_000
-EVAL = dict(n_weights=11, episodes_per_weight=2, max_episode_steps=200, n_utility_weights=11)
 
-
-def zero_policy(obs, w):
-    return np.zeros((obs.shape[0], 2, 3), dtype=np.float32)
-
-
-def ignoring_omega(policy):
-    """The trained actor with omega held at (0.5, 0.5), whatever omega it is asked about."""
-    return lambda obs, w: policy(obs, np.full_like(w, 0.5))
-
-
-def short_run_and_controls(tmp_path, seed: int = 0) -> dict:
-    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, lr 1e-3) and, under
-    the same protocol (11 + 11 omegas x 2 episodes), the three negative controls. Each policy's CoverageSet."""
-    run = RunConfig(steps=LEARN_STEPS, seed=seed, out=str(tmp_path / f"run_{seed}"), eval_every_episodes=10_000,
-                    utility_weights=11, threads=1, **SHORT)  # 1 thread: the same numbers on every run of the test
-    import torch
-    threads = torch.get_num_threads()
-    trainer = Trainer(run, make_config("moma-td3", **LEARN), progress=False)
-    try:
-        trainer.train()
-    finally:
-        torch.set_num_threads(threads)  # the Trainer set 1 thread for this process; later tests expect the default
-    trained = trainer.policy()
-    policies = {"trained": trained, "zero torque": zero_policy, "uniform random": random_policy(3, 2, seed=seed),
-                "omega ignored": ignoring_omega(trained)}
-    return {name: evaluate(p, "HalfCheetah-2x3", **EVAL) for name, p in policies.items()}
-
-
-# Margins from measured runs (session 7: `short_run_and_controls` at seeds 0, 1, 2, 1 thread, ~200 s each). Trained paper EUM
+# Margins from measured runs (session 7: `tests/learning_job.py` at seeds 0, 1, 2, 1 thread, ~200 s each). Trained paper EUM
 # 137.2 / 65.7 / 166.9 against the best control (the trained actor ignoring omega) 99.3 / -6.9 / 119.7 (seed 1's best: zero
 # torque, -0.15), uniform random -209; forward return at (1, 0) 474 / 283 / 526 against 0.2 / 0.1 at (0, 1);
 # control cost at (0, 1) -46 / -6 / -40 against -884 / -879 / -750 at (1, 0). With 15k steps and lr 3e-4 the same learner
@@ -54,10 +23,11 @@ COST_MARGIN = 20.0  # control cost (negative) at (0, 1) minus at (1, 0)
 
 
 def learning_failures(cs: dict) -> list[str]:
-    """What a learner that learned nothing cannot show; [] when the trained policy shows all of it."""
-    eum = {k: v.metrics()["eum"] for k, v in cs.items()}
-    w = cs["trained"].utility_weights
-    at_speed, at_energy = cs["trained"].utility_returns[0], cs["trained"].utility_returns[-1]
+    """What a learner that learned nothing cannot show; [] when the trained policy shows all of it. cs: per
+    policy, its eum and its returns at the EUM omegas (tests/learning_job.py)."""
+    eum = {k: v["eum"] for k, v in cs.items()}
+    w = cs["trained"]["utility_weights"]
+    at_speed, at_energy = np.array(cs["trained"]["utility_returns"])[[0, -1]]
     assert tuple(w[0]) == (1.0, 0.0) and tuple(w[-1]) == (0.0, 1.0)
     fails = [f"eum {eum['trained']:.1f} not above {name}'s {v:.1f} + {EUM_MARGIN}"
              for name, v in eum.items() if name != "trained" and not eum["trained"] > v + EUM_MARGIN]
@@ -68,9 +38,11 @@ def learning_failures(cs: dict) -> list[str]:
     return fails
 
 
-def test_short_moma_td3_learns_an_omega_conditioned_policy_that_no_control_can_fake(tmp_path):
-    cs = short_run_and_controls(tmp_path, seed=0)
-    assert learning_failures(cs) == [], {k: v.metrics()["eum"] for k, v in cs.items()}
+@pytest.mark.background("learning")
+def test_short_moma_td3_learns_an_omega_conditioned_policy_that_no_control_can_fake():
+    """tests/learning_job.py's run, seed 0, from the background (tests/background.py)."""
+    cs = json.loads((finished("learning") / "result.json").read_text())
+    assert learning_failures(cs) == [], {k: v["eum"] for k, v in cs.items()}
     # the same checks fail for each negative control put in the trained policy's place: the test can fail
     for name in ("zero torque", "uniform random", "omega ignored"):
         assert learning_failures({**cs, "trained": cs[name], name: cs["trained"]}), name

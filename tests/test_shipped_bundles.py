@@ -8,10 +8,9 @@ import pytest
 
 from moma_ac.metrics import NAMES
 
+from background import SHIPPED, finished, recorded_figures
 from conftest import BIN, REPO
 from ros_graph import Listener, Processes, fresh_domain_id, policy_cmd, sim_cmd
-
-SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json").is_file())
 
 
 def test_the_three_bundles_are_shipped_with_their_records():
@@ -30,44 +29,15 @@ OTHER_CPU_REL = 0.10
 OTHER_CPU_KEYS = ("eum", "eu_cs", "consistency", "hv")
 
 
-@pytest.fixture(scope="module")
-def evaluations(tmp_path_factory):
-    """moma-eval of every shipped bundle, all at once: each at the thread count its figures were measured at
-    (bit-stable per process, whatever runs beside it), so the three take the time of the longest, not the sum."""
-    from moma_ac.device import cpu_capability
-    cpu, out, procs = cpu_capability(), tmp_path_factory.mktemp("eval"), {}
-    for bundle in SHIPPED:
-        recorded = json.loads((bundle / "metrics.json").read_text())
-        expected = recorded if recorded.get("eval_cpu") == cpu else recorded.get("reproductions", {}).get(cpu)
-        threads = str((expected or recorded).get("eval_threads") or 1)  # the thread count it was measured at
-        cmd = [str(BIN / "moma-eval"), str(bundle), "--threads", threads, "--json", str(out / f"{bundle.name}.json"),
-               "--png", str(out / f"{bundle.name}.png")]
-        # stderr to a file, not a pipe: waiting on one process while another fills its pipe would block it
-        with open(out / f"{bundle.name}.err", "w") as err:
-            procs[bundle.name] = (subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err), recorded, expected)
-    results = {}
-    try:
-        for name, (proc, recorded, expected) in procs.items():
-            proc.wait(timeout=1800)
-            err = (out / f"{name}.err").read_text()
-            got = json.loads((out / f"{name}.json").read_text()) if proc.returncode == 0 else None
-            results[name] = (proc.returncode, err, got, recorded, expected)
-    finally:
-        for proc, _, _ in procs.values():
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-    return cpu, results
-
-
-@pytest.mark.parametrize("bundle", SHIPPED, ids=[p.name for p in SHIPPED])
-def test_moma_eval_reproduces_recorded_metrics(bundle, evaluations):
+@pytest.mark.parametrize("bundle", [pytest.param(b, marks=pytest.mark.background(f"eval:{b.name}"), id=b.name)
+                                    for b in SHIPPED])
+def test_moma_eval_reproduces_recorded_metrics(bundle):
     """Exactly (1e-9) on a kind of CPU the figures were recorded on (the bundle's eval_cpu, or a reproduction
     recorded with moma-eval --record-reproduction): torch's kernels round differently per instruction set and the
-    episodes then diverge, so on another kind only within OTHER_CPU_REL."""
-    cpu, results = evaluations
-    code, err, got, recorded, expected = results[bundle.name]
-    assert code == 0, err
+    episodes then diverge, so on another kind only within OTHER_CPU_REL. moma-eval runs in the background from
+    the start of the suite (tests/background.py), at the thread count the figures were measured at."""
+    cpu, recorded, expected = recorded_figures(bundle)
+    got = json.loads((finished(f"eval:{bundle.name}") / "result.json").read_text())
     assert set(NAMES) <= set(recorded)
     if expected is None:
         print(f"{bundle.name}: no figures recorded on {cpu}: {', '.join(OTHER_CPU_KEYS)} within {OTHER_CPU_REL:.0%}")
