@@ -16,6 +16,12 @@ def pytest_configure(config):
     config.addinivalue_line("markers", "background(*names): the test checks these jobs of tests/background.py")
 
 
+def pytest_collection_modifyitems(items):
+    """The tests that check background jobs go last (stable order otherwise): their jobs then have the whole
+    suite's idle CPU to finish in before anyone waits for them."""
+    items.sort(key=lambda item: item.get_closest_marker("background") is not None)
+
+
 def pytest_collection_finish(session):
     """Start the long jobs that the selected tests check, in the background (tests/background.py)."""
     import background
