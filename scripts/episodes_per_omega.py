@@ -15,6 +15,7 @@ early costs little once discounted), and which omega's policy would serve it bet
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 import numpy as np
@@ -47,6 +48,7 @@ def main() -> None:
     p.add_argument("--gammas", type=float, nargs="+", default=[],
                    help="also score each omega's policy at every omega under these discounts (1 = plain returns)")
     a = p.parse_args()
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `| head` ends it quietly, like any Unix filter
     import torch
 
     from moma_ac import bundle, testbed
