@@ -30,10 +30,11 @@ def print_scores(omegas: np.ndarray, episodes: list[list[np.ndarray]], gammas: l
     print(f"own policy's score at each omega, 1 - regret / |best| against the best of {len(omegas)} policies "
           "(in brackets: the best policy's omega_0)")
     print("  omega_0  " + "  ".join(f"gamma {g:<6g}" for g in gammas))
+    # [gamma, policy, d] mean discounted returns, once: a utility is linear in them
+    returns = np.array([[np.mean([discounted(r, g) for r in runs], axis=0) for runs in episodes] for g in gammas])
     for i, w in enumerate(omegas):
         cells = []
-        for g in gammas:
-            utility = np.array([np.mean([w @ discounted(r, g) for r in runs]) for runs in episodes])
+        for utility in returns @ w:  # per gamma: each policy's utility at w
             best = int(np.argmax(utility))
             cells.append(f"{1 - (utility[best] - utility[i]) / abs(utility[best]):5.2f} ({omegas[best][0]:.1f})")
         print(f"  {w[0]:.2f}     " + "  ".join(f"{c:12s}" for c in cells))
@@ -69,12 +70,12 @@ def main() -> None:
     omegas = np.array([[w0, 1.0 - w0] for w0 in np.linspace(1.0, 0.0, a.omegas)])
     episodes = []  # per omega's policy: one [T, d] reward array per seed
     for omega in omegas:
-        runs = []
+        runs, omega_batch = [], omega[None].astype(np.float32)
         for seed in a.seeds:
             env = testbed.make(task, max_episode_steps=a.max_steps)
             obs, done, rewards = env.reset_arrays(seed=seed).astype(np.float32), False, []
             while not done:
-                obs, r, term, trunc = env.step_arrays(policy(obs[None], omega[None].astype(np.float32))[0])
+                obs, r, term, trunc = env.step_arrays(policy(obs[None], omega_batch)[0])
                 obs, done = obs.astype(np.float32), term or trunc
                 rewards.append(r)
             runs.append(np.asarray(rewards, dtype=np.float64))

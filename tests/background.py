@@ -130,9 +130,9 @@ class Jobs:
         shutil.rmtree(self.root, ignore_errors=True)
 
 
-SUITE: list[Jobs] = []  # the session's, started by conftest.pytest_collection_finish
+SUITE: Jobs | None = None  # the session's, started by conftest.pytest_collection_finish
 
 
 def finished(name: str, timeout: float = 850) -> Path:
-    assert SUITE, "no background jobs in this session"
-    return SUITE[0].finished(name, timeout)
+    assert SUITE is not None, "no background jobs in this session"
+    return SUITE.finished(name, timeout)

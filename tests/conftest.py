@@ -31,14 +31,14 @@ def pytest_collection_finish(session):
     unknown = set(names) - set(background.JOBS)
     if unknown:
         raise pytest.UsageError(f"unknown background jobs: {sorted(unknown)}")
-    background.SUITE.append(background.Jobs(background.JOBS, Path(sys.executable)))
-    background.SUITE[0].start(names)  # in the order of the tests that check them
+    background.SUITE = background.Jobs(background.JOBS, Path(sys.executable))
+    background.SUITE.start(names)  # in the order of the tests that check them
 
 
 def pytest_sessionfinish(session):
     import background
-    for jobs in background.SUITE:
-        jobs.stop()
+    if background.SUITE is not None:
+        background.SUITE.stop()
 
 
 def run_cli(*args, timeout=300, **kw):

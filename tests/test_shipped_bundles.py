@@ -87,7 +87,6 @@ def test_episodes_per_omega_script_reports_each_omegas_episode_lengths(tmp_path)
     assert bad.returncode == 2 and "is not a directory" in bad.stderr and "Traceback" not in bad.stderr
 
 
-
 def test_episodes_per_omega_scores_each_omegas_policy_against_the_best_under_each_discount(tmp_path):
     script = [str(BIN / "python"), str(REPO / "scripts" / "episodes_per_omega.py")]
     r = subprocess.run([*script, str(REPO / "bundles" / "Walker2d-2x3"), "--omegas", "3", "--seeds", "10000",
