@@ -190,7 +190,10 @@ class Trainer:
         else:
             w = np.ones(1, dtype=np.float32)
         w_t = torch.from_numpy(w).unsqueeze(0).to(self.device)
-        obs = self.env.reset_arrays(seed=int(self.rng.integers(2**31))).astype(np.float32)
+        reset_seed = int(self.rng.integers(2**31))
+        # kept so a compact resume capsule can rebuild the replay buffer by replaying the stored actions
+        st.setdefault("reset_seeds", []).append(reset_seed)
+        obs = self.env.reset_arrays(seed=reset_seed).astype(np.float32)
         ret = np.zeros(self.spec.n_objectives)
         mask = self.algo.action_mask.numpy()
         while True:
