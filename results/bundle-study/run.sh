@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Issue 16 section 3: training runs for shipped bundles that behave at every omega. Each run is the shipped
 # configuration of its task plus the one change under test; `run.sh NAME` starts or resumes one (lowest CPU
-# priority, its own autogroup), `run.sh` lists them. Runs live in runs/ (not committed); STATUS.md says where
-# each stands and what it showed.
+# priority, its own autogroup), `run.sh` lists them. Runs live in runs/ (not committed); `run.sh pack` writes
+# their resume capsules into capsules/ (committed). STATUS.md says where each stands and what it showed.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 declare -A RUNS=(
@@ -11,11 +11,16 @@ declare -A RUNS=(
   [hop31-g0.999-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
 )
 if [ $# = 0 ]; then for name in "${!RUNS[@]}"; do echo "$name: ${RUNS[$name]}"; done; exit 0; fi
+. .venv/bin/activate
+CAPSULES=results/bundle-study/capsules
+# `run.sh pack` before a session ends: the unfinished runs' resume capsules, small enough to commit
+if [ "$1" = pack ]; then exec moma-capsule pack runs/bundle-study "$CAPSULES"; fi
 name=$1; opts=${RUNS[$name]:?unknown run $name (run.sh lists them)}
 renice -n 19 $$ >/dev/null
 echo 19 > /proc/self/autogroup 2>/dev/null || true  # nice alone does not yield to another session's shell
-. .venv/bin/activate
 out=runs/bundle-study/$name
+# a fresh checkout: rebuild the run from its committed capsule (replays its actions; refuses if they differ)
+if [ ! -d "$out/checkpoint" ] && [ -d "$CAPSULES/$name" ]; then moma-capsule unpack "$CAPSULES" runs/bundle-study; fi
 resume=(); [ -d "$out/checkpoint" ] && resume=(--resume)
 # shellcheck disable=SC2086
 exec moma-train --algo moma-td3 --steps 500000 --seed 0 --checkpoint-every 50000 --threads 1 \

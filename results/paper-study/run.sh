@@ -29,6 +29,11 @@ collect() {
   done
 }
 if [ "${1:-}" = collect ]; then collect; exit 0; fi
+# `run.sh pack` before a session ends: the unfinished runs' resume capsules (committed; checkpoints are not)
+CAPSULES=results/paper-study/capsules
+if [ "${1:-}" = pack ]; then exec moma-capsule pack "$RUNS" "$CAPSULES"; fi
+# a fresh checkout: rebuild each unfinished run from its capsule (replays its actions; keeps local checkpoints)
+[ -d "$CAPSULES" ] && moma-capsule unpack "$CAPSULES" "$RUNS"
 
 # a run committed as finished is not run again in a fresh checkout
 [ -d "$KEEP" ] && find "$KEEP" -name done.json | while read -r d; do

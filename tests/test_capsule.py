@@ -1,0 +1,111 @@
+"""Resume capsules (moma_ac.capsule, moma-capsule): a run packed, its directory lost (a fresh checkout),
+unpacked and resumed must end bit for bit like the run never interrupted; a capsule the simulation does not
+reproduce, or a checkpoint without reset seeds, is refused with one clear message."""
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from moma_ac import capsule
+from moma_ac.algos import make_config
+from moma_ac.cli.capsule import main as capsule_main
+from moma_ac.errors import MomaError
+from moma_ac.training import RunConfig, Trainer
+
+CFG = make_config("moma-td3", learning_starts=100, batch_size=32, hidden=(32, 32))
+COMMON = dict(seed=3, steps=600, eval_every_episodes=4, eval_weights=3, utility_weights=3, eval_episodes=1,
+              task="Hopper-3x1", max_episode_steps=60, checkpoint_every=100, threads=1)
+
+
+def interrupted_run(out, monkeypatch) -> int:
+    """A run killed mid-episode after its 2nd checkpoint (as a session's end kills it); its checkpoint's step."""
+    run = Trainer(RunConfig(out=str(out), **COMMON), CFG, progress=False)
+    real_episode, saves = run.run_episode, []
+    run.save_checkpoint = lambda save=run.save_checkpoint: (save(), saves.append(run.state["step"]))
+
+    def episode_then_die():
+        if len(saves) >= 2:
+            raise KeyboardInterrupt
+        return real_episode()
+    monkeypatch.setattr(run, "run_episode", episode_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        run.train()
+    assert 0 < saves[-1] < COMMON["steps"]
+    return saves[-1]
+
+
+def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the_uninterrupted_run(tmp_path, capsys, monkeypatch):
+    whole = Trainer(RunConfig(out=str(tmp_path / "whole"), **COMMON), CFG, progress=False)
+    whole.train()
+    runs, caps = tmp_path / "runs", tmp_path / "capsules"
+    step = interrupted_run(runs / "hop", monkeypatch)
+    assert capsule.checkpoints_under(runs) == [runs / "hop"]
+    assert capsule_main(["pack", str(runs), str(caps)]) == 0
+    assert f"packed hop: step {step}," in capsys.readouterr().out
+    ckpt_bytes = (runs / "hop" / "checkpoint" / "buffer.npz").stat().st_size
+    assert (caps / "hop" / "replay.npz").stat().st_size < ckpt_bytes / 3  # actions and omegas, not the buffer
+
+    shutil.rmtree(runs)  # the fresh checkout: only the committed capsule is left
+    assert capsule_main(["unpack", str(caps), str(runs)]) == 0
+    resumed = Trainer(RunConfig(out=str(runs / "hop"), **COMMON), CFG, resume=True, progress=False)
+    assert resumed.state["step"] == step
+    resumed.train()
+    for name, module in whole.algo.modules().items():
+        other = resumed.algo.modules()[name].state_dict()
+        assert all(torch.equal(v, other[k]) for k, v in module.state_dict().items()), name
+    for name, opt in whole.algo.optimizers().items():
+        a, b = opt.state_dict()["state"], resumed.algo.optimizers()[name].state_dict()["state"]
+        assert all(torch.equal(a[k][s], b[k][s]) for k in a for s in a[k]), name
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip(json.loads((runs / "hop" / "metrics.json").read_text())) == strip(whole.state["rows"])
+
+    # unpacking again keeps the run that is there; packing after it finished removes its capsule
+    assert capsule_main(["unpack", str(caps), str(runs)]) == 0
+    assert "kept hop" in capsys.readouterr().out
+    assert capsule_main(["pack", str(runs), str(caps)]) == 0
+    assert "removed the capsule of hop" in capsys.readouterr().out and capsule.capsules_under(caps) == []
+
+
+def test_a_capsule_whose_actions_do_not_replay_to_its_buffer_is_refused_and_writes_nothing(tmp_path, monkeypatch):
+    interrupted_run(tmp_path / "run", monkeypatch)
+    capsule.pack(tmp_path / "run", tmp_path / "cap")
+    with np.load(tmp_path / "cap" / "replay.npz") as z:
+        actions, w = z["actions"].copy(), z["w"]
+    row = 150 + int(np.argmax(np.abs(actions[150:, 0, 0]) < 0.9))  # an unclipped action after learning starts
+    actions[row, 0, 0] += 1e-3  # as a simulation that differs in one step would see it
+    np.savez_compressed(tmp_path / "cap" / "replay.npz", actions=actions, w=w)
+    with pytest.raises(MomaError, match=r"does not reproduce the replay buffer \(fields .*reward, next_obs"):
+        capsule.unpack(tmp_path / "cap", tmp_path / "elsewhere", progress=False)
+    assert not (tmp_path / "elsewhere" / "checkpoint").exists()
+
+
+def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(tmp_path, monkeypatch):
+    interrupted_run(tmp_path / "runs" / "old", monkeypatch)
+    state_path = tmp_path / "runs" / "old" / "checkpoint" / "state.json"
+    state = json.loads(state_path.read_text())
+    del state["reset_seeds"]  # a checkpoint written before seeds were recorded
+    state_path.write_text(json.dumps(state))
+    with pytest.raises(MomaError, match="does not record every episode's reset seed"):
+        capsule.pack(tmp_path / "runs" / "old", tmp_path / "cap")
+    assert not (tmp_path / "cap").exists()
+    proc = subprocess.run([sys.executable, "-m", "moma_ac.cli.capsule", "pack", str(tmp_path / "runs"), str(tmp_path / "cap")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("moma-capsule: error:") and "reset seed" in proc.stderr
+
+
+def test_an_outer_loop_members_scalar_buffer_replays_with_its_grid_omega(tmp_path):
+    """Outer-loop members store omega_k . r: the capsule takes omega_k from the outer run's grid."""
+    grid = [[0.0, 1.0], [0.75, 0.25]]
+    (tmp_path / "outer").mkdir()
+    (tmp_path / "outer" / "config.json").write_text(json.dumps({"grid": grid}))
+    member = Trainer(RunConfig(out=str(tmp_path / "outer" / "omega_1"), **{**COMMON, "steps": 200}), CFG,
+                     progress=False, fixed_omega=np.array(grid[1]))
+    member.train()
+    assert capsule.checkpoints_under(tmp_path) == [tmp_path / "outer" / "omega_1"]  # finished, but its outer run is not
+    m = capsule.pack(tmp_path / "outer" / "omega_1", tmp_path / "cap")  # verify=True replays it
+    assert m["fixed_omega"] == grid[1] and m["shapes"]["reward"] == [1]

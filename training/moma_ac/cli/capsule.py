@@ -1,0 +1,56 @@
+"""moma-capsule: pack the checkpoints of unfinished runs into resume capsules small enough to commit
+(actions and seeds instead of the replay buffer), and unpack them into run directories `--resume` continues."""
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from .. import capsule
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-capsule", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    pk = sub.add_parser("pack", help="capsule of every unfinished run's checkpoint under RUNS, at the same path under CAPSULES")
+    pk.add_argument("runs", type=Path)
+    pk.add_argument("capsules", type=Path)
+    pk.add_argument("--no-verify", action="store_true", help="skip replaying each capsule after packing it")
+    up = sub.add_parser("unpack", help="recreate under RUNS the run of every capsule under CAPSULES that RUNS lacks")
+    up.add_argument("capsules", type=Path)
+    up.add_argument("runs", type=Path)
+    args = p.parse_args(argv)
+    if args.command == "pack":
+        runs = capsule.checkpoints_under(args.runs)
+        for run_dir in runs:
+            rel = run_dir.relative_to(args.runs)
+            m = capsule.pack(run_dir, args.capsules / rel, verify=not args.no_verify)
+            size = sum(f.stat().st_size for f in (args.capsules / rel).iterdir())
+            print(f"packed {rel}: step {m['step']}, {m['episodes']} episodes, {size / 1e6:.1f} MB"
+                  f"{'' if args.no_verify else ', replay verified'}")
+        for cap in capsule.capsules_under(args.capsules):  # a run that has finished since: its capsule is done
+            rel = cap.relative_to(args.capsules)
+            if (args.runs / rel / "checkpoint").is_dir() and args.runs / rel not in runs:
+                shutil.rmtree(cap)
+                print(f"removed the capsule of {rel}: the run has finished")
+        print(f"{len(runs)} unfinished run(s) under {args.runs}")
+    else:
+        caps = capsule.capsules_under(args.capsules)
+        for cap in caps:
+            rel = cap.relative_to(args.capsules)
+            if (args.runs / rel / "checkpoint").exists():
+                print(f"kept {rel}: {args.runs / rel} already has a checkpoint")
+                continue
+            capsule.unpack(cap, args.runs / rel)
+            print(f"unpacked {rel} into {args.runs / rel} (resume it with --resume)")
+        print(f"{len(caps)} capsule(s) under {args.capsules}")
+    return 0
+
+
+def cli() -> None:
+    from .common import run_cli
+    run_cli("moma-capsule", main)
+
+
+if __name__ == "__main__":
+    cli()
