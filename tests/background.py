@@ -5,7 +5,6 @@ marked `@pytest.mark.background(name)` and waits with `finished(name)`; its figu
 run: each job is bit-stable per thread count, whatever runs beside it."""
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import queue
@@ -17,9 +16,10 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
+from moma_ac.child_process import dies_with_this_process
+
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json").is_file())
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def _learning(out: Path, python: Path) -> list[str]:
@@ -45,12 +45,6 @@ def _shipped_eval(bundle: Path):
 JOBS = {"learning": _learning, **{f"eval:{b.name}": _shipped_eval(b) for b in SHIPPED}}
 
 
-def _low_priority_child() -> None:
-    """preexec_fn: nice 19 (the foreground tests get the CPU first) and SIGKILL if pytest dies, however it dies."""
-    os.nice(19)
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-
-
 class Job:
     def __init__(self, name: str, jobs: "Jobs"):
         self.name, self.jobs, self.out = name, jobs, jobs.root / name.replace(":", "_")
@@ -69,7 +63,7 @@ class Job:
                 with open(self.log, "w") as log:
                     self.proc = subprocess.Popen(self.jobs.commands[self.name](self.out, self.jobs.python),
                                                  stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                                 preexec_fn=_low_priority_child)
+                                                 preexec_fn=dies_with_this_process(signal.SIGKILL, niceness=19))
             self.proc.wait()
         except Exception as e:  # a command that cannot be built or started fails its test, not the thread
             self.error = f"{type(e).__name__}: {e}"

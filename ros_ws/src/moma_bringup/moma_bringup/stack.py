@@ -14,8 +14,6 @@ nodes' defaults, then the file, then the flags given (the later wins, as rcl app
 from __future__ import annotations
 
 import argparse
-import ctypes
-import functools
 import os
 import signal
 import subprocess
@@ -24,6 +22,7 @@ import threading
 import time
 
 from moma_ac import bundle as bundles
+from moma_ac.child_process import dies_with_this_process
 from moma_ac.errors import MomaError
 from moma_bringup import defaults
 from moma_bringup.lifecycle import Driver
@@ -135,7 +134,9 @@ def up(args) -> int:
     for sig in STOP_SIGNALS:
         signal.signal(sig, _interrupt)
     procs, forwarders = [], []
-    preexec = stops_with_this_launcher()
+    # SIGINT to each node if this launcher dies, however it dies (the nodes run in sessions of their own, so a
+    # terminal's Ctrl-C reaches the launcher only; without it a launcher killed by SIGKILL would orphan them)
+    preexec = dies_with_this_process(signal.SIGINT)
     for name, cmd in cmds:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                 start_new_session=True, preexec_fn=preexec)
@@ -196,25 +197,6 @@ def bring_up(driver: Driver, procs) -> int:
 
 
 LIFECYCLE_WAIT_S = 60.0  # an agent's start-up (imports, rclpy, discovery) takes seconds on a loaded machine
-
-
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def _signal_when_parent_dies(parent: int, libc) -> None:
-    """In the child, before exec: SIGINT when the launcher dies. The nodes run in sessions of their own (a
-    terminal's Ctrl-C reaches the launcher only, which stops them in order); without this a launcher killed
-    with SIGKILL, or by the OOM killer, would leave them running."""
-    libc.prctl(PR_SET_PDEATHSIG, signal.SIGINT)
-    if os.getppid() != parent:  # the launcher died before prctl took effect
-        os._exit(1)
-
-
-def stops_with_this_launcher():
-    """preexec_fn for the nodes: on Linux, each is interrupted when this process dies, however it dies."""
-    if not sys.platform.startswith("linux"):
-        return None
-    return functools.partial(_signal_when_parent_dies, os.getpid(), ctypes.CDLL(None, use_errno=True))
 
 
 def agent_exit_code(node_name: str) -> int:
