@@ -222,6 +222,21 @@ def test_update_trains_on_relabelled_preferences():
     assert not torch.equal(seen[0], b["w"]) and torch.allclose(seen[0].sum(1), torch.ones(16))
 
 
+def test_relabel_prior_uniform_relabels_from_the_whole_simplex_while_episodes_keep_their_prior():
+    """--relabel-prior uniform: the update's relabelled omegas are uniform (omega_0 mean 1/2) whatever the episodes'
+    Dirichlet(2, 4) prior (mean 1/3); the default draws the relabelled rows from the episodes' prior, as before."""
+    b = random_batch(3, 5, 2, 2, B=4096)
+    for relabel_prior, mean in (("training", 1 / 3), ("uniform", 1 / 2)):
+        seen = []
+        algo = small(preference_relabel=1.0, preference_alpha=(2, 4), relabel_prior=relabel_prior)
+        algo.critic_values_and_loss = lambda batch: seen.append(batch["w"]) or (torch.zeros(2, 4096, 2),
+                                                                                 torch.zeros((), requires_grad=True))
+        algo.update(b)
+        assert abs(seen[0][:, 0].mean().item() - mean) < 0.02, relabel_prior
+    with pytest.raises(MomaError, match="relabel_prior"):
+        make_config("moma-td3", relabel_prior="episodes")
+
+
 def test_objective_norm_weights_each_objective_by_inverse_reward_variance():
     reward = torch.stack([torch.linspace(-10, 10, 64), torch.linspace(-1, 1, 64)], 1)  # var ratio 100
     w = objective_weights(reward, "reward-std")

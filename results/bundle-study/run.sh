@@ -9,6 +9,9 @@ declare -A RUNS=(
   # the discount horizon: with gamma 0.99 falling at step ~250 keeps 92% of the discounted value (STATUS.md)
   [w23-g0.999-s0]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
   [hop31-g0.999-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
+  # HalfCheetah loses at omega_0 >= 0.85, where Dirichlet(2, 4) hardly trains: keep the episodes' prior (the HV's
+  # source) and relabel from the whole simplex (fp32: this machine has no AMX; the shipped run was bf16)
+  [hc23-relabel-uniform-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --relabel-prior uniform --objective-norm reward-std --actor-partner-actions policy --eval-every-episodes 100"
 )
 if [ $# = 0 ]; then for name in "${!RUNS[@]}"; do echo "$name: ${RUNS[$name]}"; done; exit 0; fi
 . .venv/bin/activate

@@ -23,6 +23,7 @@ from ..preferences import check_alpha
 OBJECTIVE_NORMS = ("none", "reward-std")
 UPDATE_PRECISIONS = ("float32", "bfloat16")
 PARTNER_ACTIONS = ("buffer", "policy")
+RELABEL_PRIORS = ("training", "uniform")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -57,6 +58,8 @@ class TD3Config:
     """training preference prior Dirichlet(alpha), integers, one per objective, for episodes and relabelling (empty = uniform, the paper)"""
     preference_uniform: float = 0.0
     """fraction of the training omegas (episodes and relabelled rows) drawn uniform instead of from Dirichlet(alpha): trains the simplex's extremes"""
+    relabel_prior: str = "training"
+    """prior of the relabelled omegas: training (the episodes' prior, above) or uniform (the whole simplex's actor and critic learn from the episodes' data, wherever the episodes' prior puts them)"""
     objective_norm: str = "none"
     """critic loss per objective: none (the paper) or reward-std (each objective's squared TD error / batch reward variance)"""
     update_precision: str = "float32"
@@ -76,6 +79,7 @@ class TD3Config:
             "objective_norm": self.objective_norm in OBJECTIVE_NORMS,
             "update_precision": self.update_precision in UPDATE_PRECISIONS,
             "actor_partner_actions": self.actor_partner_actions in PARTNER_ACTIONS,
+            "relabel_prior": self.relabel_prior in RELABEL_PRIORS,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -239,8 +243,8 @@ class MOMATD3:
         """One TD3 update. Returns critic_loss (and actor_loss on delayed steps) as floats, and q_mean: Q1's
         mean per objective over the batch, a [d] tensor left on its device (read only when logged)."""
         if self.cfg.preference_relabel > 0:
-            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, self.cfg.preference_alpha,
-                                    self.cfg.preference_uniform)
+            prior = (self.cfg.preference_alpha, self.cfg.preference_uniform) if self.cfg.relabel_prior == "training" else ((), 0.0)
+            b = relabel_preferences(b, self.cfg.preference_relabel, self.generator, *prior)
         self.critic_opt.zero_grad(set_to_none=True)
         with self.precision():
             q, loss_c = self.critic_values_and_loss(b)
