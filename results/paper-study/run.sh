@@ -44,7 +44,8 @@ common=(--tasks HalfCheetah-2x3 --steps 500000 --cpus 2 --threads 1 --out "$RUNS
 moma-sweep "${common[@]}" --algos moma-td3,moma-ddpg,ind-td3,outer-td3 --grid-size 5 --seeds 3; collect
 # 2. MOMA-TD3 with the defaults: seeds 3-4
 moma-sweep "${common[@]}" --algos moma-td3 --seeds 5; collect
-# 3. MOMA-TD3 with the shipped configuration (bf16 update, as shipped), seeds 0-4
+# 3. MOMA-TD3 with the shipped configuration, seeds 0-4 (bf16 update, as shipped; before it starts, set it to the
+#    configuration results/bundle-study/STATUS.md settles on)
 moma-sweep "${common[@]}" --algos moma-td3 --name moma-td3-shipped --seeds 5 --preference-relabel 0.5 \
   --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --update-precision bfloat16
 collect
