@@ -109,3 +109,26 @@ def test_an_outer_loop_members_scalar_buffer_replays_with_its_grid_omega(tmp_pat
     assert capsule.checkpoints_under(tmp_path) == [tmp_path / "outer" / "omega_1"]  # finished, but its outer run is not
     m = capsule.pack(tmp_path / "outer" / "omega_1", tmp_path / "cap")  # verify=True replays it
     assert m["fixed_omega"] == grid[1] and m["shapes"]["reward"] == [1]
+
+
+def test_pack_reads_one_whole_checkpoint_while_the_run_replaces_it(tmp_path, monkeypatch):
+    """A running run renames a new checkpoint into place mid-read: pack notices and reads again."""
+    from moma_ac.io import new_temp_dir, replace_dir
+
+    interrupted_run(tmp_path / "run", monkeypatch)
+    ckpt, real_load, swaps, loads = tmp_path / "run" / "checkpoint", np.load, [], []
+
+    def load_while_replaced(*args, **kw):
+        loads.append(args[0])
+        if not swaps:  # the run writes its next checkpoint during the first read
+            tmp = new_temp_dir(ckpt)
+            for f in ckpt.iterdir():
+                shutil.copyfile(f, tmp / f.name)
+            replace_dir(tmp, ckpt)
+            swaps.append(1)
+        return real_load(*args, **kw)
+    monkeypatch.setattr(capsule.np, "load", load_while_replaced)
+    capsule.pack(tmp_path / "run", tmp_path / "cap", verify=False)
+    monkeypatch.setattr(capsule.np, "load", real_load)
+    assert swaps == [1] and len(loads) == 2  # the read that saw the swap was thrown away
+    capsule.rebuild(tmp_path / "cap", progress=False)  # digests hold: one checkpoint's files

@@ -39,14 +39,27 @@ def _outer_member_omega(run_dir: Path) -> list[float] | None:
     return None if grid is None else [float(x) for x in grid[int(m.group(1))]]
 
 
-def pack(run_dir: Path, capsule_dir: Path, verify: bool = True) -> dict:
-    """Write the capsule of run_dir's checkpoint to capsule_dir (replaced atomically). Returns its manifest."""
-    ckpt = run_dir / "checkpoint"
-    try:
-        state = json.loads((ckpt / "state.json").read_text())
-        cfg = json.loads((run_dir / "config.json").read_text())
+def _read_checkpoint(ckpt: Path) -> tuple[bytes, bytes, dict[str, np.ndarray]]:
+    """(state.json, model.safetensors, buffer fields) of one checkpoint, read while its run may still write the
+    next one: a checkpoint is replaced by renaming a new directory into place, so a read that saw the same
+    directory from start to end is of one checkpoint."""
+    for _ in range(5):
+        before = ckpt.stat().st_ino
+        state, model = (ckpt / "state.json").read_bytes(), (ckpt / "model.safetensors").read_bytes()
         with np.load(ckpt / "buffer.npz", allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
+        if ckpt.stat().st_ino == before:
+            return state, model, fields
+    raise MomaError(f"{str(ckpt)!r} changed during each of 5 reads")
+
+
+def pack(run_dir: Path, capsule_dir: Path, verify: bool = True) -> dict:
+    """Write the capsule of run_dir's checkpoint to capsule_dir (replaced atomically). Returns its manifest.
+    The run may be running: the capsule is of one whole checkpoint."""
+    try:
+        state_bytes, model_bytes, fields = _read_checkpoint(run_dir / "checkpoint")
+        state = json.loads(state_bytes)
+        cfg = json.loads((run_dir / "config.json").read_text())
     except (OSError, ValueError, KeyError) as e:
         raise MomaError(f"{str(run_dir)!r}: no readable checkpoint to pack ({e})") from None
     size = int(fields.pop("meta")[0])
@@ -68,8 +81,8 @@ def pack(run_dir: Path, capsule_dir: Path, verify: bool = True) -> dict:
                 "fixed_omega": fixed, "step": state["step"], "episodes": state["episode"], "sha256": digests(fields)}
     tmp = new_temp_dir(capsule_dir)
     try:
-        for name in FILES:
-            shutil.copyfile(ckpt / name, tmp / name)
+        (tmp / "state.json").write_bytes(state_bytes)
+        (tmp / "model.safetensors").write_bytes(model_bytes)
         shutil.copyfile(run_dir / "config.json", tmp / "config.json")
         # actions and omegas: what the replay cannot recompute (an omega is constant within an episode: compresses)
         np.savez_compressed(tmp / "replay.npz", actions=fields["actions"], w=fields["w"])
