@@ -18,6 +18,17 @@ if [ $# = 0 ]; then for name in "${!RUNS[@]}"; do echo "$name: ${RUNS[$name]}"; 
 CAPSULES=results/bundle-study/capsules
 # `run.sh pack` before a session ends: the unfinished runs' resume capsules, small enough to commit
 if [ "$1" = pack ]; then exec moma-capsule pack runs/bundle-study "$CAPSULES"; fi
+# `run.sh check NAME`: export the run's latest checkpoint (mid-run too) and show it per omega, with the discount
+# scores and the full evaluation protocol; the run's config and metrics are copied to runs/NAME here (committed)
+if [ "$1" = check ]; then
+  name=${2:?usage: run.sh check NAME}; run=runs/bundle-study/$name; keep=results/bundle-study/runs/$name
+  [ -d "$run/checkpoint" ] || { echo "run.sh: error: no checkpoint in $run" >&2; exit 2; }
+  mkdir -p "$keep"; cp "$run"/config.json "$run"/metrics.csv "$run"/metrics.json "$keep"/
+  moma-export "$run" --out "runs/bundle-study/$name-bundle"
+  python scripts/episodes_per_omega.py "runs/bundle-study/$name-bundle" --gammas 0.99 0.995 0.999 1 \
+    | tee "$keep/episodes_per_omega.txt"
+  exec moma-eval "runs/bundle-study/$name-bundle" --threads 1 --json "$keep/eval.json"
+fi
 name=$1; opts=${RUNS[$name]:?unknown run $name (run.sh lists them)}
 renice -n 19 $$ >/dev/null
 echo 19 > /proc/self/autogroup 2>/dev/null || true  # nice alone does not yield to another session's shell
