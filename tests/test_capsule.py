@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 import pytest
-import torch
 
+from interrupted import assert_ended_alike, kill_after_checkpoints
 from moma_ac import capsule
 from moma_ac.algos import make_config
 from moma_ac.cli.capsule import main as capsule_main
@@ -23,19 +23,9 @@ COMMON = dict(seed=3, steps=600, eval_every_episodes=4, eval_weights=3, utility_
 
 def interrupted_run(out, monkeypatch) -> int:
     """A run killed mid-episode after its 2nd checkpoint (as a session's end kills it); its checkpoint's step."""
-    run = Trainer(RunConfig(out=str(out), **COMMON), CFG, progress=False)
-    real_episode, saves = run.run_episode, []
-    run.save_checkpoint = lambda save=run.save_checkpoint: (save(), saves.append(run.state["step"]))
-
-    def episode_then_die():
-        if len(saves) >= 2:
-            raise KeyboardInterrupt
-        return real_episode()
-    monkeypatch.setattr(run, "run_episode", episode_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        run.train()
-    assert 0 < saves[-1] < COMMON["steps"]
-    return saves[-1]
+    step = kill_after_checkpoints(Trainer(RunConfig(out=str(out), **COMMON), CFG, progress=False), monkeypatch)
+    assert 0 < step < COMMON["steps"]
+    return step
 
 
 def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the_uninterrupted_run(tmp_path, capsys, monkeypatch):
@@ -54,14 +44,7 @@ def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the
     resumed = Trainer(RunConfig(out=str(runs / "hop"), **COMMON), CFG, resume=True, progress=False)
     assert resumed.state["step"] == step
     resumed.train()
-    for name, module in whole.algo.modules().items():
-        other = resumed.algo.modules()[name].state_dict()
-        assert all(torch.equal(v, other[k]) for k, v in module.state_dict().items()), name
-    for name, opt in whole.algo.optimizers().items():
-        a, b = opt.state_dict()["state"], resumed.algo.optimizers()[name].state_dict()["state"]
-        assert all(torch.equal(a[k][s], b[k][s]) for k in a for s in a[k]), name
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
-    assert strip(json.loads((runs / "hop" / "metrics.json").read_text())) == strip(whole.state["rows"])
+    assert_ended_alike(whole, resumed, runs / "hop" / "metrics.json")
 
     # unpacking again keeps the run that is there; packing after it finished removes its capsule
     assert capsule_main(["unpack", str(caps), str(runs)]) == 0
@@ -92,6 +75,10 @@ def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(
     with pytest.raises(MomaError, match="does not record every episode's reset seed"):
         capsule.pack(tmp_path / "runs" / "old", tmp_path / "cap")
     assert not (tmp_path / "cap").exists()
+    proc = subprocess.run([sys.executable, "-m", "moma_ac.cli.capsule", "pack", str(tmp_path / "runs"), str(tmp_path / "cap")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.startswith("moma-capsule: error:") and "reset seed" in proc.stderr, proc.stderr
+    assert proc.stderr.count("\n") == 1 and not (tmp_path / "cap").exists()
     proc = subprocess.run([sys.executable, "-m", "moma_ac.cli.capsule", "pack", str(tmp_path / "runs"), str(tmp_path / "cap")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr

@@ -55,6 +55,15 @@ def _kill_parent_and_wait_for(child: int, parent: subprocess.Popen) -> bool:
     return not _alive(child)
 
 
+def _reap(parent: subprocess.Popen, child: int) -> None:
+    for pid in (parent.pid, child):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    parent.wait(timeout=10)
+
+
 def test_a_child_is_killed_when_its_parent_is_and_runs_at_the_niceness_asked(tmp_path):
     parent, child, marker = _start(tmp_path, signal.SIGKILL, 7)
     try:
@@ -64,12 +73,7 @@ def test_a_child_is_killed_when_its_parent_is_and_runs_at_the_niceness_asked(tmp
         assert _kill_parent_and_wait_for(child, parent)
         assert not marker.exists()  # SIGKILL: no handler ran
     finally:
-        for pid in (parent.pid, child):
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        parent.wait(timeout=10)
+        _reap(parent, child)
 
 
 def test_a_child_asked_for_sigint_stops_cleanly_when_its_parent_is_killed(tmp_path):
@@ -78,9 +82,4 @@ def test_a_child_asked_for_sigint_stops_cleanly_when_its_parent_is_killed(tmp_pa
         assert _kill_parent_and_wait_for(child, parent)
         assert marker.read_text() == "interrupted"
     finally:
-        for pid in (parent.pid, child):
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        parent.wait(timeout=10)
+        _reap(parent, child)

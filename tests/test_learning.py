@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from background import finished
+from interrupted import assert_ended_alike, kill_after_checkpoints
 from moma_ac.algos import make_config
 from moma_ac.training import RunConfig, Trainer
 
@@ -86,8 +87,6 @@ def test_training_episodes_draw_their_omega_from_the_preference_prior(tmp_path):
 def test_a_run_killed_and_resumed_ends_bit_for_bit_like_the_run_never_interrupted(tmp_path, monkeypatch):
     """Killed mid-run (after its 2nd checkpoint, mid-episode), resumed from the checkpoint: same final weights
     (actor, critics, targets, Adam moments) and the same evaluations as the uninterrupted run, at 1 thread."""
-    import torch
-
     cfg = make_config("moma-td3", learning_starts=100, batch_size=32, hidden=(32, 32))
     common = dict(seed=3, steps=600, eval_every_episodes=4, eval_weights=3, utility_weights=3, eval_episodes=1,
                   task="Hopper-3x1", max_episode_steps=60, checkpoint_every=100, threads=1)
@@ -95,27 +94,9 @@ def test_a_run_killed_and_resumed_ends_bit_for_bit_like_the_run_never_interrupte
     whole.train()
 
     killed = Trainer(RunConfig(out=str(tmp_path / "killed"), **common), cfg, progress=False)
-    real_episode, saves = killed.run_episode, []
-    killed.save_checkpoint = lambda save=killed.save_checkpoint: (save(), saves.append(killed.state["step"]))
-
-    def episode_then_die():
-        if len(saves) >= 2:  # the process dies during the episode after its 2nd checkpoint
-            raise KeyboardInterrupt
-        return real_episode()
-    monkeypatch.setattr(killed, "run_episode", episode_then_die)
-    try:
-        killed.train()
-    except KeyboardInterrupt:
-        pass
-    assert 0 < saves[-1] < common["steps"]
+    step = kill_after_checkpoints(killed, monkeypatch)  # the process dies during the episode after its 2nd checkpoint
+    assert 0 < step < common["steps"]
     resumed = Trainer(RunConfig(out=str(tmp_path / "killed"), **common), cfg, resume=True, progress=False)
-    assert resumed.state["step"] == saves[-1]
+    assert resumed.state["step"] == step
     resumed.train()
-    for name, module in whole.algo.modules().items():
-        other = resumed.algo.modules()[name].state_dict()
-        assert all(torch.equal(v, other[k]) for k, v in module.state_dict().items()), name
-    for name, opt in whole.algo.optimizers().items():
-        a, b = opt.state_dict()["state"], resumed.algo.optimizers()[name].state_dict()["state"]
-        assert all(torch.equal(a[k][s], b[k][s]) for k in a for s in a[k]), name
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
-    assert strip(json.loads((tmp_path / "killed" / "metrics.json").read_text())) == strip(whole.state["rows"])
+    assert_ended_alike(whole, resumed, tmp_path / "killed" / "metrics.json")
