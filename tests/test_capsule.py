@@ -53,17 +53,27 @@ def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the
     assert "removed the capsule of hop" in capsys.readouterr().out and capsule.capsules_under(caps) == []
 
 
-def test_a_capsule_whose_actions_do_not_replay_to_its_buffer_is_refused_and_writes_nothing(tmp_path, monkeypatch):
-    interrupted_run(tmp_path / "run", monkeypatch)
-    capsule.pack(tmp_path / "run", tmp_path / "cap")
-    with np.load(tmp_path / "cap" / "replay.npz") as z:
+def test_a_capsule_whose_actions_do_not_replay_to_its_buffer_is_refused_unless_inexact_is_allowed(tmp_path, monkeypatch, capsys):
+    runs, caps = tmp_path / "runs", tmp_path / "caps"
+    interrupted_run(runs / "hop", monkeypatch)
+    capsule_main(["pack", str(runs), str(caps)])
+    with np.load(caps / "hop" / "replay.npz") as z:
         actions, w = z["actions"].copy(), z["w"]
     row = 150 + int(np.argmax(np.abs(actions[150:, 0, 0]) < 0.9))  # an unclipped action after learning starts
     actions[row, 0, 0] += 1e-3  # as a simulation that differs in one step would see it
-    np.savez_compressed(tmp_path / "cap" / "replay.npz", actions=actions, w=w)
-    with pytest.raises(MomaError, match=r"does not reproduce the replay buffer \(fields .*reward, next_obs"):
-        capsule.unpack(tmp_path / "cap", tmp_path / "elsewhere", progress=False)
-    assert not (tmp_path / "elsewhere" / "checkpoint").exists()
+    np.savez_compressed(caps / "hop" / "replay.npz", actions=actions, w=w)
+    fresh = tmp_path / "fresh"
+    with pytest.raises(MomaError, match=r"does not reproduce the replay buffer \(fields .*reward, next_obs.*--allow-inexact"):
+        capsule_main(["unpack", str(caps), str(fresh)])
+    assert not (fresh / "hop" / "checkpoint").exists()
+    # --allow-inexact: resumed on the replayed transitions (valid off-policy data), and the run's state says so
+    assert capsule_main(["unpack", "--allow-inexact", str(caps), str(fresh)]) == 0
+    assert "inexactly: fields" in capsys.readouterr().out
+    state = json.loads((fresh / "hop" / "checkpoint" / "state.json").read_text())
+    assert state["inexact_resumes"][0]["step"] == state["step"]
+    assert {"reward", "next_obs"} <= set(state["inexact_resumes"][0]["fields"])
+    resumed = Trainer(RunConfig(out=str(fresh / "hop"), **COMMON), CFG, resume=True, progress=False)
+    assert resumed.buffer.size == state["step"]
 
 
 def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(tmp_path, monkeypatch):

@@ -22,7 +22,6 @@ from .errors import MomaError
 from .io import atomic_write_json, new_temp_dir, replace_dir
 
 FORMAT = 1
-FILES = ("model.safetensors", "state.json")  # copied from the checkpoint unchanged
 
 
 def digests(fields: dict[str, np.ndarray]) -> dict[str, str]:
@@ -96,8 +95,15 @@ def pack(run_dir: Path, capsule_dir: Path, verify: bool = True) -> dict:
     return manifest
 
 
+class ReplayMismatch(MomaError):
+    def __init__(self, message: str, fields: dict[str, np.ndarray], differing: list[str]):
+        super().__init__(message)
+        self.fields, self.differing = fields, differing
+
+
 def rebuild(capsule_dir: Path, progress: bool = True) -> dict[str, np.ndarray]:
-    """The replay buffer's fields, replayed from the capsule and checked against its digests."""
+    """The replay buffer's fields, replayed from the capsule and checked against its digests (ReplayMismatch,
+    which carries the replayed fields, when they differ)."""
     from tqdm import tqdm
 
     m = json.loads((capsule_dir / "manifest.json").read_text())
@@ -127,27 +133,42 @@ def rebuild(capsule_dir: Path, progress: bool = True) -> dict[str, np.ndarray]:
     env.close()
     got = digests(out)
     bad = [k for k in ReplayBuffer.FIELDS if got[k] != m["sha256"][k]]
-    if i != n or bad:
-        raise MomaError(f"{str(capsule_dir)!r}: replaying the actions does not reproduce the replay buffer "
-                        f"({'fields ' + ', '.join(bad) if bad else f'{i} of {n} steps'}): this machine's simulation "
-                        "differs from the one that packed it, so the run cannot resume from this capsule here")
+    if i != n:
+        raise MomaError(f"{str(capsule_dir)!r}: replaying the actions gave {i} of {n} steps: the capsule is damaged")
+    if bad:
+        raise ReplayMismatch(f"{str(capsule_dir)!r}: replaying the actions does not reproduce the replay buffer "
+                             f"(fields {', '.join(bad)}): this machine's simulation differs from the one that packed "
+                             "it, so the run cannot resume bit for bit here (--allow-inexact resumes it on the "
+                             "replayed transitions)", out, bad)
     return out
 
 
-def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True) -> None:
-    """Recreate run_dir (config.json, checkpoint/) from a capsule; `moma-train ... --resume` continues it."""
+def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True, allow_inexact: bool = False) -> list[str]:
+    """Recreate run_dir (config.json, checkpoint/) from a capsule; `moma-train ... --resume` continues it.
+    allow_inexact: where the replay differs (another machine's MuJoCo), resume on the replayed transitions, valid
+    off-policy data of the same actions, and record it in the run state (`inexact_resumes`). Returns the
+    differing fields ([] when bit for bit)."""
     if (run_dir / "checkpoint").exists():
         raise MomaError(f"{str(run_dir)!r} already has a checkpoint; unpack refuses to replace it")
-    fields = rebuild(capsule_dir, progress=progress)
+    try:
+        fields, differing = rebuild(capsule_dir, progress=progress), []
+    except ReplayMismatch as e:
+        if not allow_inexact:
+            raise
+        fields, differing = e.fields, e.differing
     m = json.loads((capsule_dir / "manifest.json").read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = new_temp_dir(run_dir / "checkpoint")
-    for name in FILES:
-        shutil.copyfile(capsule_dir / name, tmp / name)
+    shutil.copyfile(capsule_dir / "model.safetensors", tmp / "model.safetensors")
+    state = json.loads((capsule_dir / "state.json").read_text())
+    if differing:
+        state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
+    atomic_write_json(tmp / "state.json", state)
     np.savez(tmp / "buffer.npz", **fields, meta=np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64))
     if not (run_dir / "config.json").exists():
         shutil.copyfile(capsule_dir / "config.json", run_dir / "config.json")
     replace_dir(tmp, run_dir / "checkpoint")
+    return differing
 
 
 def capsules_under(root: Path) -> list[Path]:

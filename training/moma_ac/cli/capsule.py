@@ -19,6 +19,9 @@ def main(argv=None) -> int:
     up = sub.add_parser("unpack", help="recreate under RUNS the run of every capsule under CAPSULES that RUNS lacks")
     up.add_argument("capsules", type=Path)
     up.add_argument("runs", type=Path)
+    up.add_argument("--allow-inexact", action="store_true",
+                    help="where the replay differs from the packed buffer (another machine's MuJoCo), resume on the "
+                         "replayed transitions anyway, recorded in the run's state as inexact_resumes")
     args = p.parse_args(argv)
     if args.command == "pack":
         runs = capsule.checkpoints_under(args.runs)
@@ -41,8 +44,9 @@ def main(argv=None) -> int:
             if (args.runs / rel / "checkpoint").exists():
                 print(f"kept {rel}: {args.runs / rel} already has a checkpoint")
                 continue
-            capsule.unpack(cap, args.runs / rel)
-            print(f"unpacked {rel} into {args.runs / rel} (resume it with --resume)")
+            differing = capsule.unpack(cap, args.runs / rel, allow_inexact=args.allow_inexact)
+            how = f"inexactly: fields {', '.join(differing)} differ" if differing else "bit for bit"
+            print(f"unpacked {rel} into {args.runs / rel}, {how} (resume it with --resume)")
         print(f"{len(caps)} capsule(s) under {args.capsules}")
     return 0
 
