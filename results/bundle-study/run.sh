@@ -34,7 +34,8 @@ renice -n 19 $$ >/dev/null
 echo 19 > /proc/self/autogroup 2>/dev/null || true  # nice alone does not yield to another session's shell
 out=runs/bundle-study/$name
 # a fresh checkout: rebuild the run from its committed capsule (replays its actions; refuses if they differ)
-if [ ! -d "$out/checkpoint" ] && [ -d "$CAPSULES/$name" ]; then moma-capsule unpack "$CAPSULES" runs/bundle-study; fi
+# (this run's only: two runs started together must not both unpack the other's)
+if [ ! -d "$out/checkpoint" ] && [ -d "$CAPSULES/$name" ]; then moma-capsule unpack "$CAPSULES/$name" "$out"; fi
 resume=(); [ -d "$out/checkpoint" ] && resume=(--resume)
 # shellcheck disable=SC2086
 exec moma-train --algo moma-td3 --steps 500000 --seed 0 --checkpoint-every 50000 --threads 1 \

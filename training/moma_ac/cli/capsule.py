@@ -41,12 +41,13 @@ def main(argv=None) -> int:
         caps = capsule.capsules_under(args.capsules)
         for cap in caps:
             rel = cap.relative_to(args.capsules)
+            label = cap.name if rel == Path(".") else rel
             if (args.runs / rel / "checkpoint").exists():
-                print(f"kept {rel}: {args.runs / rel} already has a checkpoint")
+                print(f"kept {label}: {args.runs / rel} already has a checkpoint")
                 continue
             differing = capsule.unpack(cap, args.runs / rel, allow_inexact=args.allow_inexact)
             how = f"inexactly: fields {', '.join(differing)} differ" if differing else "bit for bit"
-            print(f"unpacked {rel} into {args.runs / rel}, {how} (resume it with --resume)")
+            print(f"unpacked {label} into {args.runs / rel}, {how} (resume it with --resume)")
         print(f"{len(caps)} capsule(s) under {args.capsules}")
     return 0
 
