@@ -5,6 +5,8 @@ import json
 import shutil
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,3 +131,37 @@ def test_pack_reads_one_whole_checkpoint_while_the_run_replaces_it(tmp_path, mon
     monkeypatch.setattr(capsule.np, "load", real_load)
     assert swaps == [1] and len(loads) == 2  # the read that saw the swap was thrown away
     capsule.rebuild(tmp_path / "cap", progress=False)  # digests hold: one checkpoint's files
+
+
+def test_a_killed_outer_loop_sweep_resumed_from_capsules_in_a_fresh_tree_ends_like_the_uninterrupted_sweep(tmp_path):
+    """The paper study's path (results/paper-study/run.sh): a Ray sweep killed mid-member, its capsules packed,
+    its tree deleted, unpacked and the sweep rerun: every row of the outer run and of each member as if never
+    stopped (the finished member is rebuilt too: the outer loop reloads it for its point)."""
+    from conftest import BIN, run_cli
+    from test_sweep import kill_session
+
+    sweep = ["--tasks", "Hopper-3x1", "--algos", "outer-td3", "--grid-size", "2", "--seeds", "1", "--steps", "1200",
+             "--checkpoint-every", "150", "--learning-starts", "100", "--batch-size", "32", "--hidden", "32", "32",
+             "--eval-weights", "3", "--utility-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
+             "--cpus", "1", "--threads", "1", "--no-progress"]
+    whole, cut, caps = tmp_path / "whole", tmp_path / "cut", tmp_path / "caps"
+    assert run_cli("moma-sweep", *sweep, "--out", whole, timeout=300).returncode == 0
+    proc = subprocess.Popen([str(BIN / "moma-sweep"), *sweep, "--out", str(cut)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    second = cut / "Hopper-3x1" / "outer-td3" / "seed_0" / "omega_1" / "checkpoint" / "state.json"
+    try:
+        deadline = time.monotonic() + 240
+        while not second.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        kill_session(proc.pid)
+        proc.wait(timeout=10)
+    assert second.exists() and not (cut / "Hopper-3x1" / "outer-td3" / "seed_0" / "done.json").exists()
+    assert run_cli("moma-capsule", "pack", cut, caps, timeout=120).returncode == 0
+    shutil.rmtree(cut)
+    assert run_cli("moma-capsule", "unpack", caps, cut, timeout=120).returncode == 0
+    assert run_cli("moma-sweep", *sweep, "--out", cut, timeout=300).returncode == 0
+    strip = lambda p: [{k: v for k, v in r.items() if k != "wall_s"} for r in json.loads(p.read_text())]
+    for run in ("", "omega_0", "omega_1"):
+        rel = Path("Hopper-3x1", "outer-td3", "seed_0", run, "metrics.json")
+        assert strip(cut / rel) == strip(whole / rel), run
