@@ -91,6 +91,9 @@ def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.startswith("moma-capsule: error:") and "reset seed" in proc.stderr, proc.stderr
     assert proc.stderr.count("\n") == 1 and not (tmp_path / "cap").exists()
+    for command in (["pack", str(tmp_path / "typo"), str(tmp_path / "cap")], ["unpack", str(tmp_path / "typo"), str(tmp_path)]):
+        with pytest.raises(MomaError, match="typo' is not a directory"):
+            capsule_main(command)
     proc = subprocess.run([sys.executable, "-m", "moma_ac.cli.capsule", "pack", str(tmp_path / "runs"), str(tmp_path / "cap")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 from .. import capsule
+from ..errors import MomaError
 
 
 def main(argv=None) -> int:
@@ -23,6 +24,9 @@ def main(argv=None) -> int:
                     help="where the replay differs from the packed buffer (another machine's MuJoCo), resume on the "
                          "replayed transitions anyway, recorded in the run's state as inexact_resumes")
     args = p.parse_args(argv)
+    source = args.runs if args.command == "pack" else args.capsules
+    if not source.is_dir():
+        raise MomaError(f"{str(source)!r} is not a directory")
     if args.command == "pack":
         runs = capsule.checkpoints_under(args.runs)
         for run_dir in runs:
