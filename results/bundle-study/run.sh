@@ -12,6 +12,9 @@ declare -A RUNS=(
   # HalfCheetah loses at omega_0 >= 0.85, where Dirichlet(2, 4) hardly trains: keep the episodes' prior (the HV's
   # source) and relabel from the whole simplex (fp32: this machine has no AMX; the shipped run was bf16)
   [hc23-relabel-uniform-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --relabel-prior uniform --objective-norm reward-std --actor-partner-actions policy --eval-every-episodes 100"
+  # second candidate: its omega_0 = 1 policy scores 0.90 of the best discounted but 0.45 undiscounted (STATUS.md),
+  # so part of that extreme's shortfall is the horizon too
+  [hc23-g0.999-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --gamma 0.999 --eval-every-episodes 100"
 )
 if [ $# = 0 ]; then for name in "${!RUNS[@]}"; do echo "$name: ${RUNS[$name]}"; done; exit 0; fi
 . .venv/bin/activate
