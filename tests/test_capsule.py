@@ -1,6 +1,7 @@
 """Resume capsules (moma_ac.capsule, moma-capsule): a run packed, its directory lost (a fresh checkout),
-unpacked and resumed must end bit for bit like the run never interrupted; a capsule the simulation does not
-reproduce, or a checkpoint without reset seeds, is refused with one clear message."""
+unpacked and resumed must end bit for bit like the run never interrupted, a plain run and a Ray sweep of the
+outer loop alike; a capsule the simulation does not reproduce is refused unless --allow-inexact (then recorded),
+and a checkpoint without reset seeds or a missing directory gets one clear message."""
 import json
 import shutil
 import subprocess
