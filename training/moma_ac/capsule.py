@@ -20,6 +20,7 @@ from . import testbed
 from .buffer import ReplayBuffer
 from .errors import MomaError
 from .io import atomic_write_json, new_temp_dir, replace_dir
+from .training import buffer_reward
 
 FORMAT = 1
 
@@ -124,7 +125,7 @@ def rebuild(capsule_dir: Path, progress: bool = True) -> dict[str, np.ndarray]:
             while i < n:
                 next_obs, reward, term, trunc = env.step_arrays(actions[i])
                 out["obs"][i], out["next_obs"][i] = obs, next_obs.astype(np.float32)
-                out["reward"][i] = reward if fixed is None else [fixed @ reward]
+                out["reward"][i] = buffer_reward(reward, fixed)
                 out["terminated"][i] = float(term)
                 obs, i = out["next_obs"][i], i + 1
                 if term or trunc:

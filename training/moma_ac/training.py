@@ -92,6 +92,11 @@ def actor_policy(actor):
     return policy
 
 
+def buffer_reward(reward: np.ndarray, fixed_omega: np.ndarray | None):
+    """What the replay buffer stores of a step's vector reward: the vector, or omega . r for an outer-loop member."""
+    return reward if fixed_omega is None else [fixed_omega @ reward]
+
+
 def write_metrics(run_dir: Path, rows: list[dict]) -> None:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=METRIC_FIELDS, extrasaction="ignore")
@@ -204,8 +209,7 @@ class Trainer:
                 action = self.algo.act(obs_t, w_t, cfg.exploration_noise)[0].cpu().numpy()
             next_obs, reward, term, trunc = self.env.step_arrays(action)
             next_obs = next_obs.astype(np.float32)
-            stored = reward if self.fixed_omega is None else [self.fixed_omega @ reward]
-            self.buffer.add(obs, action, stored, next_obs, term, w)
+            self.buffer.add(obs, action, buffer_reward(reward, self.fixed_omega), next_obs, term, w)
             ret += reward
             obs = next_obs
             st["step"] += 1
