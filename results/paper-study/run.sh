@@ -39,7 +39,8 @@ if [ "${1:-}" = pack ]; then exec moma-capsule pack "$RUNS" "$CAPSULES"; fi
 [ -d "$KEEP" ] && find "$KEEP" -name done.json | while read -r d; do
   rel=${d#"$KEEP"/}; mkdir -p "$RUNS/$(dirname "$rel")"; [ -f "$RUNS/$rel" ] || cp "$d" "$RUNS/$rel"; done
 
-common=(--tasks HalfCheetah-2x3 --steps 500000 --cpus 2 --threads 1 --out "$RUNS")
+# CPUS=1 when one core is busy with another study (results/bundle-study): one run at a time then
+common=(--tasks HalfCheetah-2x3 --steps 500000 --cpus "${CPUS:-2}" --threads 1 --out "$RUNS")
 # 1. the paper's four methods with their defaults (the paper's update), seed-major: seeds 0-2
 moma-sweep "${common[@]}" --algos moma-td3,moma-ddpg,ind-td3,outer-td3 --grid-size 5 --seeds 3; collect
 # 2. MOMA-TD3 with the defaults: seeds 3-4
