@@ -347,6 +347,33 @@ def test_target_policy_smoothing_uses_the_target_actor_with_clipped_masked_clamp
     torch.testing.assert_close(a0[real], torch.full_like(a0[real], 0.8))  # the target actor's action, not the online one
 
 
+def test_envelope_target_follows_the_best_candidate_policy_under_the_rows_omega():
+    """--target-omegas K: a row's next value is, of K candidates (its own omega and K-1 other rows' omegas), the
+    pessimistic value vector Q'(o', pi'(o', w_k), w_k) whose utility under the row's own omega is highest: never
+    below the paper's target (K = 1) in that utility, above it where another omega's policy does better."""
+    from moma_ac.networks import VectorCritics
+    B, K = 64, 3
+    algo, paper = small(target_omegas=K, policy_noise=0.0), small(policy_noise=0.0)  # the same networks
+    b = random_batch(3, 5, 2, 2, B=B)
+    start = algo.generator.get_state()
+    y = algo.td_target(b)
+    algo.generator.set_state(start)  # the candidates' permutations, drawn again
+    candidates = [b["w"]] + [b["w"][torch.randperm(B, generator=algo.generator)] for _ in range(K - 1)]
+    with torch.no_grad():
+        values = torch.stack([pick_target(algo.critics_target(VectorCritics.inputs(
+            b["next_obs"], algo.actor_target(b["next_obs"], wk), wk)), b["w"]) for wk in candidates])  # [K, B, d]
+    best = (values * b["w"]).sum(-1).argmax(0)
+    expect = b["reward"] + algo.cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * values[best, torch.arange(B)]
+    torch.testing.assert_close(y, expect)
+    assert (best > 0).any() and (best == 0).any()  # both kinds of rows occur in this batch
+    gain = ((y - paper.td_target(b)) * b["w"]).sum(-1)
+    chosen = torch.stack(candidates)[best, torch.arange(B)]
+    other = (chosen != b["w"]).any(-1) & (b["terminated"] == 0)  # rows that follow another omega's policy
+    assert (gain >= -1e-5).all() and other.any() and (gain[other] > 0).all()
+    with pytest.raises(MomaError, match="target_omegas"):
+        make_config("moma-td3", target_omegas=0)
+
+
 def test_critic_targets_soft_update_with_tau_on_the_policy_frequency_schedule():
     algo = small()
     b = random_batch(3, 5, 2, 2)

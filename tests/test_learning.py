@@ -10,6 +10,7 @@ from background import finished
 from interrupted import assert_ended_alike, kill_after_checkpoints
 from moma_ac.algos import make_config
 from moma_ac.training import RunConfig, Trainer
+from moma_ac.errors import MomaError
 
 
 # Margins from measured runs (session 7: `tests/learning_job.py` at seeds 0, 1, 2, 1 thread, ~200 s each). Trained paper EUM
@@ -57,6 +58,11 @@ def test_resume_completes_run_without_duplicate_rows(tmp_path):
     first = Trainer(RunConfig(steps=300, **common), cfg, progress=False)
     first.train()
     rows_before = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    # the algorithm's settings are the run's: a resume with others is refused before it touches the run
+    changed = make_config("moma-td3", learning_starts=100, batch_size=32, hidden=(32, 32), gamma=0.999, target_omegas=2)
+    with pytest.raises(MomaError, match=r"gamma=0\.99, not 0\.999, target_omegas=1, not 2"):
+        Trainer(RunConfig(steps=700, **common), changed, resume=True, progress=False)
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text()) == rows_before
     again = Trainer(RunConfig(steps=700, **common), cfg, resume=True, progress=False)
     assert again.state["step"] == 300 and again.algo.n_updates == first.algo.n_updates
     again.train()

@@ -152,6 +152,13 @@ class Trainer:
         for key in ("task", "algo", "seed"):
             if saved["run"][key] != mine["run"][key]:
                 raise MomaError(f"--resume: run was started with {key}={saved['run'][key]!r}, not {mine['run'][key]!r}")
+        # the algorithm's settings too (a field added since the run started counts at its default)
+        started = make_config(saved["run"]["algo"], **{k: tuple(v) if isinstance(v, list) else v
+                                                       for k, v in saved["algo_config"].items()}).to_dict()
+        changed = [k for k in mine["algo_config"] if started.get(k) != mine["algo_config"][k]]
+        if changed:
+            raise MomaError("--resume: run was started with " + ", ".join(
+                f"{k}={started.get(k)!r}, not {mine['algo_config'][k]!r}" for k in changed) + " (a resumed run keeps its settings)")
         remove_temp_leftovers(self.dir)  # half-written files of a run that was killed mid-write
         self.state = checkpoint.load(self.ckpt_dir, self.algo, self.buffer, self.tgen)
         self.rng.bit_generator.state = self.state.pop("np_rng")

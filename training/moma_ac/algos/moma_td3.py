@@ -66,6 +66,8 @@ class TD3Config:
     """float32, or bfloat16: hidden-layer matmuls of the update under CPU autocast (AMX); output layers, losses, Adam in fp32"""
     actor_partner_actions: str = "buffer"
     """actor loss: the other agents' actions from the buffer (buffer, the paper) or their current pi(o, w) (policy)"""
+    target_omegas: int = 1
+    """policies the TD target may follow from the next state: 1 = the row's own pi'(., w) (the paper); K > 1 adds those of K-1 other rows' omegas and keeps the one best under w (the envelope target)"""
 
     def __post_init__(self):
         checks = {
@@ -79,7 +81,7 @@ class TD3Config:
             "objective_norm": self.objective_norm in OBJECTIVE_NORMS,
             "update_precision": self.update_precision in UPDATE_PRECISIONS,
             "actor_partner_actions": self.actor_partner_actions in PARTNER_ACTIONS,
-            "relabel_prior": self.relabel_prior in RELABEL_PRIORS,
+            "relabel_prior": self.relabel_prior in RELABEL_PRIORS, "target_omegas": self.target_omegas >= 1,
         }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -181,12 +183,36 @@ class MOMATD3:
     def td_target(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """y = r + gamma (1 - term) Q_target*(o', pi'(o') + clipped noise) -> [B, d]."""
         cfg = self.cfg
-        next_actions = self.actor_target(b["next_obs"], b["w"])
+        if cfg.target_omegas > 1:
+            return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * self.envelope_next_value(b)
+        q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], self.target_actions(b["next_obs"], b["w"]), b["w"]))
+        return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * pick_target(q_next, b["w"])
+
+    def target_actions(self, next_obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        """pi'(o', w) + clipped smoothing noise on the real action slots."""
+        cfg, next_actions = self.cfg, self.actor_target(next_obs, w)
         if cfg.policy_noise > 0:
             noise = torch.randn(next_actions.shape, generator=self.generator, device=next_actions.device) * cfg.policy_noise
             next_actions = (next_actions + noise.clamp(-cfg.noise_clip, cfg.noise_clip) * self.action_mask).clamp(-1, 1)
-        q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], next_actions, b["w"]))
-        return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * pick_target(q_next, b["w"])
+        return next_actions
+
+    def envelope_next_value(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
+        """[B, d]: of the value vectors Q_target*(o', pi'(o', w_k), w_k) of K candidate omegas (the row's own w and
+        K-1 other rows' omegas), the one whose utility w.Q is highest (each candidate's critics pessimistic under w).
+
+        Why: with the row's own pi'(., w) alone, a part of the simplex whose policy fails (falls at once, say)
+        bootstraps from that failure, so no action there looks better than failing: a fixed point. Following
+        the best of the other omegas' policies from o' (generalised policy improvement, the envelope target of
+        Yang et al. 2019) values o' at least as that policy does, and the actor at w learns to reach it."""
+        B, K = b["w"].shape[0], self.cfg.target_omegas
+        others = [torch.randperm(B, generator=self.generator, device=b["w"].device) for _ in range(K - 1)]
+        cand = torch.cat([b["w"], *(b["w"][p] for p in others)])  # [K*B, d]
+        next_obs = b["next_obs"].repeat(K, 1, 1)
+        q_next = self.critics_target(VectorCritics.inputs(next_obs, self.target_actions(next_obs, cand), cand))
+        w = b["w"].repeat(K, 1)
+        v = pick_target(q_next, w).view(K, B, -1)  # [K, B, d]
+        best = (v * b["w"].unsqueeze(0)).sum(-1).argmax(0)  # [B]; ties -> the row's own omega
+        return v.gather(0, best.view(1, B, 1).expand(1, B, v.shape[-1]))[0]
 
     def critic_loss(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """Sum over critics and objectives of squared TD error, mean over the batch."""
