@@ -9,8 +9,9 @@ declare -A RUNS=(
   # the discount horizon: with gamma 0.99 falling at step ~250 keeps 92% of the discounted value (STATUS.md)
   [w23-g0.999-s0]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
   # the fixed point seen at Walker2d's energy end (it dives, and its critic, bootstrapping from that dive, values
-  # standing there at ~0): the same run forked at 336,469 steps onto the envelope target (config.json: forked_from)
-  [w23-g0.999-env4-from336k]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999 --target-omegas 4"
+  # standing there at ~0): the same run forked at 336,469 steps onto the envelope target (config.json: forked_from;
+  # K = 2: the update at 0.82 of K = 1's speed, K = 4 at 0.52: bench/target_omegas.py)
+  [w23-g0.999-env2-from336k]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999 --target-omegas 2"
   [hop31-g0.999-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
   # HalfCheetah loses at omega_0 >= 0.85, where Dirichlet(2, 4) hardly trains: keep the episodes' prior (the HV's
   # source) and relabel from the whole simplex (fp32: this machine has no AMX; the shipped run was bf16)
