@@ -27,10 +27,11 @@ def test_welch_equals_scipy_and_hand_dof():
     assert res["df"] == pytest.approx((va + vb) ** 2 / (va ** 2 / 3 + vb ** 2 / 4))
 
 
-def test_outer_loop_refuses_a_preference_prior(tmp_path):
+@pytest.mark.parametrize("option", [{"preference_alpha": (2, 4)}, {"target_omegas": 2}])
+def test_outer_loop_refuses_options_over_the_preference(tmp_path, option):
     run = RunConfig(task="Hopper-3x1", steps=301, out=str(tmp_path / "outer"))
     with pytest.raises(MomaError, match="fixed omega"):
-        train_outer_loop(run, make_config("moma-td3", preference_alpha=(2, 4)), grid_size=3, progress=False)
+        train_outer_loop(run, make_config("moma-td3", **option), grid_size=3, progress=False)
     assert not (tmp_path / "outer").exists()  # refused before anything was written
 
 

@@ -37,8 +37,10 @@ def conditioned_returns(grid: np.ndarray, points: list, utility_weights: np.ndar
 
 def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resume: bool = False,
                      progress: bool = True) -> dict:
-    if algo_config is not None and (algo_config.preference_alpha or algo_config.preference_uniform):
-        raise MomaError("outer-td3 trains one fixed omega per grid point (--grid-size): --preference-alpha and --preference-uniform do not apply")
+    if algo_config is not None and (algo_config.preference_alpha or algo_config.preference_uniform
+                                    or algo_config.target_omegas > 1):
+        raise MomaError("outer-td3 trains one fixed omega per grid point (--grid-size): --preference-alpha, "
+                        "--preference-uniform and --target-omegas do not apply")
     out = ensure_writable_dir(run.out)
     d = len(check_task_id(run.task).objectives)
     grid = equally_spaced(grid_size, d)
