@@ -8,12 +8,9 @@ cd "$(dirname "$0")/../.."
 declare -A RUNS=(
   # the discount horizon: with gamma 0.99 falling at step ~250 keeps 92% of the discounted value (STATUS.md)
   [w23-g0.999-s0]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
-  # the fixed point seen at Walker2d's energy end (it dives, and its critic, bootstrapping from that dive, values
-  # standing there at ~0): the same run forked at 336,469 steps onto the envelope target (config.json: forked_from;
-  # K = 2: the update at 0.82 of K = 1's speed, K = 4 at 0.52: bench/target_omegas.py)
-  [w23-g0.999-env2-from336k]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999 --target-omegas 2"
   # the envelope target in the shipped configuration (gamma 0.99): an A/B against the shipped run of each task, same
-  # seed and options (STATUS.md says why the gamma 0.999 runs stopped)
+  # seed and options (STATUS.md says why the gamma 0.999 runs stopped; K = 2: the update at 0.82 of K = 1's speed,
+  # K = 4 at 0.52: bench/target_omegas.py)
   [w23-env2-s0]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --target-omegas 2"
   [hop31-env2-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --target-omegas 2"
   [hc23-env2-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --target-omegas 2 --eval-every-episodes 100"
