@@ -9,23 +9,15 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from types import SimpleNamespace
 
 import torch
 
-from moma_ac.algos import make_algo, make_config
+from update import synthetic_update
 
 
 def algo_and_batch(k: int):
-    torch.manual_seed(0)
-    algo = make_algo("moma-td3", SimpleNamespace(obs_dim=17, act_dims=(3, 3), n_objectives=2),
-                     make_config("moma-td3", target_omegas=k, preference_relabel=0.5, objective_norm="reward-std"),
-                     generator=torch.Generator().manual_seed(0))
-    B = 256
-    b = {"obs": torch.randn(B, 2, 17), "next_obs": torch.randn(B, 2, 17), "actions": torch.rand(B, 2, 3) * 2 - 1,
-         "reward": torch.randn(B, 2), "terminated": torch.zeros(B),
-         "w": torch.distributions.Dirichlet(torch.ones(2)).sample((B,))}
-    return algo, b
+    # Walker2d-2x3: 2 agents, 17 padded observations, 3 actions each, 2 objectives
+    return synthetic_update(2, 17, 3, 2, "float32", target_omegas=k, preference_relabel=0.5, objective_norm="reward-std")
 
 
 def main() -> None:

@@ -20,15 +20,17 @@ import time
 from common import SHAPES, reference
 
 
-def synthetic_update(agents: int, obs: int, act: int, d: int, precision: str):
-    """MOMA-TD3 (DESIGN defaults) on the given shapes and one random batch of 256: (algo, batch)."""
+def synthetic_update(agents: int, obs: int, act: int, d: int, precision: str, **options):
+    """MOMA-TD3 (DESIGN defaults, plus any TD3Config options) on the given shapes and one random batch of 256:
+    (algo, batch)."""
     import torch
     from types import SimpleNamespace
 
     from moma_ac.algos import make_algo, make_config
     torch.manual_seed(0)
     algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d),
-                     make_config("moma-td3", update_precision=precision))
+                     make_config("moma-td3", update_precision=precision, **options),
+                     generator=torch.Generator().manual_seed(0))
     B = 256
     w = torch.distributions.Dirichlet(torch.ones(d)).sample((B,))
     b = {"obs": torch.randn(B, agents, obs), "next_obs": torch.randn(B, agents, obs),
