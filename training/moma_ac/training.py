@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from . import checkpoint, device as devices, metrics, testbed
-from .algos import check_algo, make_algo, make_config
+from .algos import check_algo, config_from_record, make_algo, make_config
 from .buffer import ReplayBuffer
 from .errors import MomaError
 from .evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
@@ -153,12 +153,11 @@ class Trainer:
             if saved["run"][key] != mine["run"][key]:
                 raise MomaError(f"--resume: run was started with {key}={saved['run'][key]!r}, not {mine['run'][key]!r}")
         # the algorithm's settings too (a field added since the run started counts at its default)
-        started = make_config(saved["run"]["algo"], **{k: tuple(v) if isinstance(v, list) else v
-                                                       for k, v in saved["algo_config"].items()}).to_dict()
-        changed = [k for k in mine["algo_config"] if started.get(k) != mine["algo_config"][k]]
+        started = config_from_record(saved["run"]["algo"], saved["algo_config"]).to_dict()
+        changed = [k for k, v in mine["algo_config"].items() if started[k] != v]
         if changed:
             raise MomaError("--resume: run was started with " + ", ".join(
-                f"{k}={started.get(k)!r}, not {mine['algo_config'][k]!r}" for k in changed) + " (a resumed run keeps its settings)")
+                f"{k}={started[k]!r}, not {mine['algo_config'][k]!r}" for k in changed) + " (a resumed run keeps its settings)")
         remove_temp_leftovers(self.dir)  # half-written files of a run that was killed mid-write
         self.state = checkpoint.load(self.ckpt_dir, self.algo, self.buffer, self.tgen)
         self.rng.bit_generator.state = self.state.pop("np_rng")

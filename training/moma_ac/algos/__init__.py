@@ -30,6 +30,12 @@ def make_config(name: str, **overrides):
     return config_cls(**overrides)
 
 
+def config_from_record(name: str, recorded: dict):
+    """The config a run's config.json records (`algo_config`): JSON lists back to tuples; a field added since the
+    run was written counts at its default."""
+    return make_config(name, **{k: tuple(v) if isinstance(v, list) else v for k, v in recorded.items()})
+
+
 def make_algo(name: str, spec, config=None, generator=None, device="cpu"):
     algo_cls, _ = check_algo(name)
     config = config if config is not None else make_config(name)

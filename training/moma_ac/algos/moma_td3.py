@@ -182,11 +182,12 @@ class MOMATD3:
     @torch.no_grad()
     def td_target(self, b: dict[str, torch.Tensor]) -> torch.Tensor:
         """y = r + gamma (1 - term) Q_target*(o', pi'(o') + clipped noise) -> [B, d]."""
-        cfg = self.cfg
-        if cfg.target_omegas > 1:
-            return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * self.envelope_next_value(b)
-        q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], self.target_actions(b["next_obs"], b["w"]), b["w"]))
-        return b["reward"] + cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * pick_target(q_next, b["w"])
+        if self.cfg.target_omegas > 1:
+            next_value = self.envelope_next_value(b)
+        else:
+            q_next = self.critics_target(VectorCritics.inputs(b["next_obs"], self.target_actions(b["next_obs"], b["w"]), b["w"]))
+            next_value = pick_target(q_next, b["w"])
+        return b["reward"] + self.cfg.gamma * (1 - b["terminated"]).unsqueeze(1) * next_value
 
     def target_actions(self, next_obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
         """pi'(o', w) + clipped smoothing noise on the real action slots."""

@@ -8,7 +8,7 @@ from pathlib import Path
 from .. import bundle, checkpoint, testbed
 from ..errors import MomaError
 from ..io import atomic_write_json
-from ..algos import make_algo, make_config
+from ..algos import config_from_record, make_algo
 from ..metrics import NAMES, summary_line
 
 
@@ -20,8 +20,7 @@ def load_run(run_dir: Path):
     cfg = json.loads(cfg_path.read_text())
     spec = testbed.task_spec(cfg["run"]["task"])
     algo_name = cfg["run"]["algo"]
-    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["algo_config"].items()}
-    algo = make_algo(algo_name, spec, make_config(algo_name, **overrides))
+    algo = make_algo(algo_name, spec, config_from_record(algo_name, cfg["algo_config"]))
     state = checkpoint.load_weights(run_dir / "checkpoint", algo)
     return algo, spec, cfg, state
 
