@@ -53,15 +53,24 @@ def front_figure(returns: np.ndarray, front: np.ndarray, objectives, title: str 
     return fig
 
 
-def plot_per_omega(weights: np.ndarray, returns: np.ndarray, objectives, path: str | Path, title: str = "") -> Path:
+def plot_per_omega(weights: np.ndarray, returns: np.ndarray, objectives, path: str | Path, title: str = "",
+                   before: np.ndarray | None = None, before_label: str = "before") -> Path:
     """What each omega gives: the conditioned policy's mean return of every objective against omega_0,
-    and its utility omega . V beside it (the terms the paper's EUM averages)."""
+    and its utility omega . V beside it (the terms the paper's EUM averages). `before` [same shape as returns]:
+    another policy's returns at the same omegas, drawn dashed (e.g. a distilled bundle's teacher)."""
     plt = pyplot()
     weights, returns = np.asarray(weights), np.asarray(returns)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), dpi=110)
     for j, name in enumerate(objectives):
-        axes[0].plot(weights[:, 0], returns[:, j], "o-", ms=3, label=name)
-    axes[1].plot(weights[:, 0], np.einsum("nd,nd->n", weights, returns), "o-", ms=3, c="tab:green")
+        line, = axes[0].plot(weights[:, 0], returns[:, j], "o-", ms=3, label=name)
+        if before is not None:
+            axes[0].plot(weights[:, 0], np.asarray(before)[:, j], "--", c=line.get_color(), alpha=0.6,
+                         label=f"{name} ({before_label})")
+    axes[1].plot(weights[:, 0], np.einsum("nd,nd->n", weights, returns), "o-", ms=3, c="tab:green", label="this policy")
+    if before is not None:
+        axes[1].plot(weights[:, 0], np.einsum("nd,nd->n", weights, np.asarray(before)), "--", c="grey",
+                     label=before_label)
+        axes[1].legend(fontsize=8)
     axes[0].set_ylabel("mean return (5 episodes)")
     axes[1].set_ylabel("utility omega . V")
     for ax in axes:

@@ -31,15 +31,17 @@ def load_run_actor(run_dir: Path):
     return algo.actor, spec, cfg, state
 
 
-def write_bundle_evaluation(out: Path, task_id: str, objectives, metrics: dict, record: dict, title: str) -> None:
-    """metrics.json (metrics + front + per-omega returns), front.png and per_omega.png of a bundle."""
+def write_bundle_evaluation(out: Path, task_id: str, objectives, metrics: dict, record: dict, title: str,
+                            before=None, before_label: str = "before") -> None:
+    """metrics.json (metrics + front + per-omega returns), front.png and per_omega.png of a bundle (`before`:
+    another policy's per-omega returns drawn beside, plotting.plot_per_omega)."""
     import numpy as np
 
     from ..plotting import plot_front, plot_per_omega
     atomic_write_json(out / "metrics.json", {**metrics, "task_id": task_id, **record})
     plot_front(np.asarray(record["returns"]), np.asarray(record["front"]), objectives, out / "front.png", title=title)
     plot_per_omega(np.asarray(record["utility_weights"]), np.asarray(record["utility_returns"]), objectives,
-                   out / "per_omega.png", title=title)
+                   out / "per_omega.png", title=title, before=before, before_label=before_label)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,111 @@
+"""GPI distillation (moma_ac.distill, moma-distill): which omega's behaviour each omega is taught, the teacher
+rebuilt from a bundle, a real (tiny) DAgger run, and the CLI's bundle and card."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import run_cli
+from moma_ac import bundle
+from moma_ac.distill import DistillConfig, TargetMap, actor_from_team, distill, play
+from moma_ac.errors import MomaError
+from moma_ac.evaluation import EnvPool
+
+# five candidate omegas; the middle one's policy falls (returns (1, 1))
+WEIGHTS = np.array([[1, 0], [0.75, 0.25], [0.5, 0.5], [0.25, 0.75], [0, 1]], dtype=np.float64)
+VALUES = np.array([[10, 0], [8, 1], [1, 1], [3, 7], [0, 10]], dtype=np.float64)
+
+
+def test_a_failing_omega_is_taught_the_acceptable_behaviour_nearest_its_own():
+    # at (0.5, 0.5): utilities 5, 4.5, 1, 5, 5; tolerance 0.15 accepts >= 4.25: candidates 0, 1, 3, 4, and (1, 1) is
+    # nearest (ranges scaled) to candidate 3's (3, 7): the smallest change of behaviour that is good enough
+    target, kept = TargetMap(WEIGHTS, VALUES, 0.15)(np.array([[0.5, 0.5]]))
+    assert not kept[0] and np.allclose(target[0], [0.25, 0.75])
+    # tolerance 0: only the best under w is acceptable; at (0.6, 0.4) (nearest: the fallen (0.5, 0.5)) that is
+    # (1, 0)'s behaviour (utilities 6, 5.2, 1, 4.6, 4)
+    target, kept = TargetMap(WEIGHTS, VALUES, 0.0)(np.array([[0.6, 0.4]]))
+    assert not kept[0] and np.allclose(target[0], [1, 0])
+
+
+def test_an_omega_within_tolerance_keeps_its_own_conditioning():
+    w = np.array([[0.74, 0.26]])  # nearest candidate (0.75, 0.25): utility 6.18 against the best 7.4
+    target, kept = TargetMap(WEIGHTS, VALUES, 0.2)(w)  # accepts >= 5.92
+    assert kept[0] and np.array_equal(target[0], w[0].astype(np.float32))
+    target, kept = TargetMap(WEIGHTS, VALUES, 0.15)(w)  # accepts >= 6.29: only (1, 0)
+    assert not kept[0] and np.allclose(target[0], [1, 0])
+
+
+def test_every_target_is_acceptable_under_its_omega():
+    rng = np.random.default_rng(0)
+    w = rng.dirichlet(np.ones(2), 500)
+    for tol in (0.0, 0.05, 0.3):
+        target, kept = TargetMap(WEIGHTS, VALUES, tol)(w)
+        row = np.argmin(((target[:, None] - WEIGHTS[None]) ** 2).sum(-1), axis=1)  # the candidate taught (or nearest)
+        utility, best = (w * VALUES[row]).sum(1), (w @ VALUES.T).max(1)
+        assert np.all(utility >= best - tol * np.abs(best) - 1e-9)
+        assert np.array_equal(kept, np.all(target == w.astype(np.float32), axis=1))
+
+
+def test_teacher_rebuilt_from_a_bundle_is_the_exported_actor(actor_and_bundle, cheetah_spec):
+    actor, path = actor_and_bundle
+    rebuilt = actor_from_team(bundle.load_team(path))
+    obs, w = torch.randn(64, cheetah_spec.n_agents, cheetah_spec.obs_dim), torch.distributions.Dirichlet(torch.ones(2)).sample((64,))
+    with torch.no_grad():
+        assert torch.equal(rebuilt(obs, w), actor(obs, w))
+
+
+def test_independent_actors_are_refused(tmp_path, cheetah_spec):
+    from moma_ac.algos.ind_td3 import IndependentActors
+    from moma_ac.networks import MultiHeadActor
+    s = cheetah_spec
+    actors = IndependentActors([MultiHeadActor(s.obs_dim, (a,), s.n_objectives, (16,)) for a in s.act_dims])
+    path = bundle.export(actors, s, tmp_path / "ind", algorithm="ind-td3", steps=0, seed=0)
+    with pytest.raises(MomaError, match="different trunks"):
+        actor_from_team(bundle.load_team(path))
+
+
+def test_distilled_student_acts_as_the_teacher_at_its_target_omegas(actor_and_bundle, cheetah_spec):
+    actor, _ = actor_and_bundle
+    cfg = DistillConfig(tolerance=0.0, candidates=5, candidate_episodes=1, iterations=3, episodes=6, epochs=30,
+                        max_episode_steps=25, learning_rate=1e-3)
+    before = [p.detach().clone() for p in actor.parameters()]
+    student, targets, log = distill(actor, cheetah_spec.task_id, cfg, progress=False)
+    assert all(torch.equal(a, b) for a, b in zip(before, actor.parameters()))  # the teacher is not changed
+    assert [r["played_by"] for r in log] == ["teacher at the target omegas", "student", "student"]
+    assert log[-1]["samples"] > log[0]["samples"] > 0
+    # fresh omegas and start states: the student at w against the teacher at target(w), on the teacher's states
+    w = np.array([[1, 0], [0.6, 0.4], [0.3, 0.7], [0, 1]], dtype=np.float32)
+    target_w, kept = targets(w)
+    assert not kept.all()  # something to learn (tolerance 0 keeps only omegas whose own behaviour is the best)
+    obs, episode, _ = play(actor, EnvPool(cheetah_spec.task_id, 25).take(4), target_w, [777, 778, 779, 780])
+    o = torch.from_numpy(obs)
+    with torch.no_grad():
+        label = actor(o, torch.from_numpy(target_w[episode]))
+        err_student = ((student(o, torch.from_numpy(w[episode])) - label) ** 2).mean().item()
+        err_teacher = ((actor(o, torch.from_numpy(w[episode])) - label) ** 2).mean().item()
+    assert err_student < 0.5 * err_teacher, (err_student, err_teacher)
+
+
+def test_moma_distill_writes_an_evaluated_bundle_with_its_card(actor_and_bundle, tmp_path):
+    _, path = actor_and_bundle
+    out = tmp_path / "distilled"
+    tiny = ["--candidates", "4", "--candidate-episodes", "1", "--iterations", "2", "--episodes", "3",
+            "--max-episode-steps", "15", "--no-progress"]
+    r = run_cli("moma-distill", path, "--out", out, "--tolerance", "0.05", *tiny)
+    assert r.returncode == 0, r.stderr
+    assert "teacher:   eum=" in r.stdout and "distilled: eum=" in r.stdout
+    m = bundle.read_manifest(out)
+    assert m["training"]["config"]["distillation"]["tolerance"] == 0.05
+    assert m["metrics"]["eval_max_episode_steps"] == 15 and len(bundle.load_team(out)) == 2
+    recorded = json.loads((out / "metrics.json").read_text())
+    assert len(recorded["utility_returns"]) == 50 and recorded["eum"] == m["metrics"]["eum"]
+    card = (out / "TRAINING.md").read_text()
+    assert "## GPI distillation (moma-distill)" in card and f"moma-distill {path} --out {out}" in card
+    assert "| eum |" in card and (out / "per_omega.png").stat().st_size > 10_000
+    for bad, msg in ((["--tolerance", "1.5"], "tolerance is a share in [0, 1)"),
+                     (["--iterations", "0"], "iterations must be >= 1")):
+        r = run_cli("moma-distill", path, "--out", tmp_path / "x", *bad)
+        assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = run_cli("moma-distill", path, "--out", path)
+    assert r.returncode == 2 and "must not be the teacher bundle" in r.stderr

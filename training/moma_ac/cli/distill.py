@@ -1,0 +1,115 @@
+"""moma-distill: GPI distillation of a bundle: at every omega the actor is taught the best behaviour its own
+coverage set offers there (moma_ac.distill), then the new bundle is evaluated with moma-eval's protocol and
+written with the teacher's training card, a distillation section and the per-omega plot of both."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from .. import bundle, testbed
+from ..distill import DistillConfig, actor_from_team, distill, settings_record
+from ..errors import MomaError
+from ..metrics import NAMES, summary_line
+from .common import add_dataclass_flags, run_cli
+
+PROTOCOL = {"eval_weights": 100, "eval_utility_weights": 50, "eval_episodes": 5}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="moma-distill", description=__doc__)
+    p.add_argument("bundle", help="teacher bundle (moma-export --out), a shared multi-headed actor")
+    p.add_argument("--out", required=True, help="bundle directory to write (replaced atomically)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (the evaluation is bit-stable for a fixed count)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_dataclass_flags(p, DistillConfig)
+    args = p.parse_args(argv)
+    cfg = DistillConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DistillConfig)})
+    cfg.check()
+    if Path(args.out).resolve() == Path(args.bundle).resolve():
+        raise MomaError("--out must not be the teacher bundle (the card and the plot compare with it)")
+    import torch
+
+    from ..evaluation import EVAL_SEED, evaluate, evaluation_record
+    from ..io import atomic_write_text, ensure_writable_dir
+    from ..training import actor_policy
+    from .export import write_bundle_evaluation
+    torch.set_num_threads(args.threads)
+    agents = bundle.load_team(args.bundle)
+    manifest = agents[0].manifest
+    task_id = manifest["task_id"]
+    spec = testbed.task_spec(task_id)
+    ensure_writable_dir(Path(args.out).resolve().parent)
+    teacher = actor_from_team(agents).eval()
+    student, targets, log = distill(teacher, task_id, cfg, progress=not args.no_progress)
+
+    def evaluated(actor):
+        cs = evaluate(actor_policy(actor), task_id, 100, 5, seed=EVAL_SEED, max_episode_steps=cfg.max_episode_steps)
+        return {**cs.metrics(), **PROTOCOL, "eval_threads": args.threads, "eval_max_episode_steps": cfg.max_episode_steps}, cs
+
+    before, before_record = teacher_evaluation(Path(args.bundle), cfg)
+    if before is None:  # not recorded under this protocol: evaluate the teacher the same way
+        before, cs = evaluated(teacher)
+        before_record = evaluation_record(cs)
+    metrics, cs = evaluated(student)
+    metrics["step"] = manifest.get("training", {}).get("steps")
+    record = evaluation_record(cs)
+    training = manifest.get("training", {})
+    config = {**training.get("config", {}), "distillation": {**settings_record(cfg), "teacher": str(args.bundle)}}
+    out = bundle.export(student, spec, args.out, algorithm=manifest["algorithm"], steps=training.get("steps", 0),
+                        seed=training.get("seed", 0), config=config, metrics=metrics, front=record["front"])
+    write_bundle_evaluation(out, task_id, spec.objectives, metrics, record,
+                            title=f"{task_id} {manifest['algorithm']} bundle, GPI-distilled",
+                            before=before_record["utility_returns"], before_label="teacher")
+    atomic_write_text(out / "TRAINING.md", card(Path(args.bundle), args, cfg, log, before, metrics))
+    print(f"teacher:   {summary_line(before)}")
+    print(f"distilled: {summary_line(metrics)}")
+    print(f"bundle written: {out}")
+    return 0
+
+
+def teacher_evaluation(teacher: Path, cfg: DistillConfig):
+    """(metrics, record) the teacher bundle recorded under moma-eval's protocol, or (None, None)."""
+    path = teacher / "metrics.json"
+    if not path.is_file() or cfg.max_episode_steps != 1000:
+        return None, None
+    rec = json.loads(path.read_text())
+    if any(rec.get(k) != v for k, v in PROTOCOL.items()) or "utility_returns" not in rec:
+        return None, None
+    return {k: rec[k] for k in (*NAMES, *PROTOCOL, "eval_threads") if k in rec}, rec
+
+
+def card(teacher: Path, args, cfg: DistillConfig, log: list[dict], before: dict, after: dict) -> str:
+    """The teacher's TRAINING.md (up to its paragraph on its own metrics), then how this bundle was distilled."""
+    from ..card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
+
+    path = teacher / "TRAINING.md"
+    head = path.read_text().split(BUNDLE_PARAGRAPH)[0].rstrip("\n") if path.is_file() else f"# {teacher.name}"
+    flags = [f"--{f.name.replace('_', '-')} {getattr(cfg, f.name)}" for f in dataclasses.fields(DistillConfig)
+             if getattr(cfg, f.name) != f.default]
+    lines = [head, "", "## GPI distillation (moma-distill)", "",
+             "The trained actor above is the teacher. At every omega the bundle's actor was taught the best behaviour "
+             "the teacher's own coverage set offers there (docs/training.md, *GPI distillation*):", "",
+             f"    moma-distill {teacher} --out {args.out}{' ' + ' '.join(flags) if flags else ''}", "",
+             "| setting | value |", "|---|---|"]
+    lines += [f"| {k} | {v} |" for k, v in settings_record(cfg).items()]
+    lines += ["", "DAgger rounds (omegas drawn on the simplex; utility: omega . return of the played episodes):", "",
+              "| round | played by | kept share | mean utility | samples | loss |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['round']} | {r['played_by']} | {r['kept_share']:.2f} | {r['mean_utility']:.1f} | {r['samples']} "
+              f"| {r['loss']:.2e} |" for r in log]
+    lines += ["", "Before and after (moma-eval's protocol: 100 + 50 omegas x 5 episodes):", "",
+              "| metric | teacher | distilled |", "|---|---|---|"]
+    lines += [f"| {k} | {before[k]:.4g} | {after[k]:.4g} |" for k in NAMES]
+    lines += ["", bundle_metrics_paragraph(after).replace("(return of each objective against omega_0, and the "
+                                                          "utility omega . V)", "(return of each objective against "
+                                                          "omega_0, and the utility omega . V; dashed: the teacher)")]
+    return "\n".join(lines) + "\n"
+
+
+def cli() -> None:
+    run_cli("moma-distill", main)
+
+
+if __name__ == "__main__":
+    cli()

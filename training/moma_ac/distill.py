@@ -1,0 +1,195 @@
+"""GPI distillation: teach a trained actor, at every omega, the best behaviour its own coverage set offers there.
+
+Why: a preference-conditioned actor can hold, at omega_a, a gait that omega_b would score far above what omega_b's
+own conditioning delivers (Walker2d's bundle: 96% of the EUM omegas get less than the best front point for
+themselves). Generalised policy improvement (Barreto et al. 2017) says acting as the best known policy for w is
+at least as good as any of them; distillation puts that choice back into the one network, so each agent still
+maps (o_i, w) -> a_i alone, decentralised, with nothing added to deployment.
+
+1. Candidates: the teacher conditioned on C equally spaced omegas, its mean vector return V_c from start states
+   that are not the evaluation's (CANDIDATE_SEED, not evaluation.EVAL_SEED).
+2. Target omega of any w (TargetMap): the teacher's own behaviour at w is estimated by the nearest candidate's
+   V. Within `tolerance` (a share of |best utility|) of the best candidate under w it is kept (target w itself);
+   otherwise w is taught the acceptable candidate whose V is nearest the one it had (the smallest change that
+   makes w's utility acceptable, so the front keeps as many distinct behaviours as the tolerance allows).
+3. DAgger (Ross et al. 2011): omegas drawn on the simplex, episodes played by the teacher at the target omegas
+   (round 0) then by the student, every visited (o, w) labelled with teacher(o, target(w)); the student, a copy
+   of the teacher, regresses on the aggregated set (MSE on the actions).
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from .errors import MomaError
+from .evaluation import evaluate, EnvPool
+from .networks import MultiHeadActor
+from .preferences import sample_simplex
+
+CANDIDATE_SEED = 20_000  # candidate episode e starts from reset(CANDIDATE_SEED + e): not an evaluation start
+ROLLOUT_SEED = 30_000  # DAgger episode k of round r starts from reset(ROLLOUT_SEED + r * 1000 + k)
+
+
+@dataclass
+class DistillConfig:
+    tolerance: float = 0.02
+    """an omega keeps its own behaviour when its utility is within this share of |best candidate utility|"""
+    candidates: int = 100
+    """equally spaced omegas the teacher is evaluated at (the candidate behaviours)"""
+    candidate_episodes: int = 5
+    """episodes per candidate omega"""
+    iterations: int = 4
+    """DAgger rounds (round 0 plays the teacher at the target omegas, later rounds the student)"""
+    episodes: int = 32
+    """episodes per round, each at an omega drawn on the simplex"""
+    vertex_share: float = 0.1
+    """share of a round's omegas drawn at the simplex's vertices (single-objective omegas; a Dirichlet misses them)"""
+    epochs: int = 4
+    """passes over the aggregated data after each round"""
+    batch_size: int = 256
+    learning_rate: float = 1e-4
+    max_episode_steps: int = 1000
+    seed: int = 0
+
+    def check(self) -> None:
+        if not 0 <= self.tolerance < 1:
+            raise MomaError(f"tolerance is a share in [0, 1), got {self.tolerance}")
+        for name in ("candidates", "candidate_episodes", "iterations", "episodes", "epochs", "batch_size",
+                     "max_episode_steps"):
+            if getattr(self, name) < 1:
+                raise MomaError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.vertex_share <= 1 or not self.learning_rate > 0:
+            raise MomaError("vertex_share is a share in [0, 1] and learning_rate must be > 0")
+
+
+@dataclass
+class TargetMap:
+    """Which omega's behaviour each w is taught: w itself, or an acceptable candidate's (module docstring, 2)."""
+
+    weights: np.ndarray  # [C, d] candidate omegas
+    values: np.ndarray  # [C, d] the teacher's mean return at each
+    tolerance: float
+
+    def __call__(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """w [B, d] -> (target omegas [B, d] float32, kept [B] bool: the target is w itself)."""
+        w = np.atleast_2d(np.asarray(w, dtype=np.float64))
+        utility = w @ self.values.T  # [B, C]
+        best = utility.max(axis=1, keepdims=True)
+        acceptable = utility >= best - self.tolerance * np.abs(best)
+        own = np.argmin(((w[:, None] - self.weights[None]) ** 2).sum(-1), axis=1)  # nearest candidate
+        kept = acceptable[np.arange(len(w)), own]
+        scale = np.ptp(self.values, axis=0) + 1e-9  # returns' ranges differ by objective (velocity vs energy)
+        change = (((self.values[None] - self.values[own][:, None]) / scale) ** 2).sum(-1)
+        change[~acceptable] = np.inf
+        target = np.where(kept[:, None], w, self.weights[change.argmin(axis=1)])
+        return target.astype(np.float32), kept
+
+
+def actor_from_team(agents) -> MultiHeadActor:
+    """The shared multi-headed actor of a bundle's agents (bundle.load_team); refuses per-agent trunks (IND)."""
+    first = agents[0]
+    for a in agents[1:]:
+        if any(not (np.array_equal(w, v) and np.array_equal(b, c))
+               for (w, b), (v, c) in zip(first.layers[:-1], a.layers[:-1])):
+            raise MomaError("the bundle's agents have different trunks (an independent-actors bundle): "
+                            "distillation needs the shared multi-headed actor")
+    m = first.manifest
+    actor = MultiHeadActor(first.input_obs_dim, tuple(a.spec.act_dim for a in agents), first.omega_dim,
+                           tuple(int(h) for h in m["network"]["hidden"]))
+    with torch.no_grad():
+        for layer, (w, b) in zip(list(actor.trunk)[::2], first.layers[:-1]):
+            layer.weight.copy_(torch.from_numpy(w))
+            layer.bias.copy_(torch.from_numpy(b))
+        for head, a in zip(actor.heads, agents):
+            head.weight.copy_(torch.from_numpy(a.layers[-1][0]))
+            head.bias.copy_(torch.from_numpy(a.layers[-1][1]))
+    return actor
+
+
+def candidate_map(teacher: MultiHeadActor, task_id: str, cfg: DistillConfig, pool: EnvPool) -> TargetMap:
+    from .training import actor_policy
+
+    cs = evaluate(actor_policy(teacher), task_id, cfg.candidates, cfg.candidate_episodes, seed=CANDIDATE_SEED,
+                  pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0)
+    return TargetMap(cs.weights, cs.returns, cfg.tolerance)
+
+
+def draw_omegas(rng: np.random.Generator, n: int, d: int, vertex_share: float) -> np.ndarray:
+    w = sample_simplex(rng, d, n).astype(np.float64)
+    vertex = rng.random(n) < vertex_share
+    w[vertex] = np.eye(d)[rng.integers(0, d, vertex.sum())]
+    return w.astype(np.float32)
+
+
+@torch.no_grad()
+def play(actor: MultiHeadActor, envs: list, play_w: np.ndarray, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Episodes of `actor` conditioned on play_w [B, d]: (visited observations [T, n, o], episode index of each
+    [T], returns [B, d])."""
+    obs = np.stack([e.reset_arrays(seed=s) for e, s in zip(envs, seeds)]).astype(np.float32)
+    returns = np.zeros((len(envs), play_w.shape[1]))
+    visited, which, live = [], [], np.arange(len(envs))
+    while len(live):
+        visited.append(obs[live].copy())
+        which.append(live)
+        actions = actor(torch.from_numpy(obs[live]), torch.from_numpy(play_w[live])).numpy()
+        still = []
+        for k, b in enumerate(live):
+            o, r, term, trunc = envs[b].step_arrays(actions[k])
+            obs[b], returns[b] = o, returns[b] + r
+            if not (term or trunc):
+                still.append(b)
+        live = np.array(still, dtype=np.int64)
+    return np.concatenate(visited), np.concatenate(which), returns
+
+
+def distill(teacher: MultiHeadActor, task_id: str, cfg: DistillConfig, progress: bool = True):
+    """(student actor, TargetMap, one log row per DAgger round). The teacher is not changed."""
+    from tqdm import tqdm
+
+    cfg.check()
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    d = teacher.n_objectives
+    pool = EnvPool(task_id, cfg.max_episode_steps)
+    targets = candidate_map(teacher, task_id, cfg, pool)
+    student = copy.deepcopy(teacher).train()
+    opt = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate)
+    data_obs, data_w, data_label, log = [], [], [], []
+    for it in tqdm(range(cfg.iterations), disable=not progress, unit="round", desc="distilling"):
+        w = draw_omegas(rng, cfg.episodes, d, cfg.vertex_share)
+        target_w, kept = targets(w)
+        player, play_w = (teacher, target_w) if it == 0 else (student, w)
+        seeds = [ROLLOUT_SEED + it * 1000 + k for k in range(cfg.episodes)]
+        obs, episode, returns = play(player.eval(), pool.take(cfg.episodes), play_w, seeds)
+        with torch.no_grad():
+            label = teacher(torch.from_numpy(obs), torch.from_numpy(target_w[episode]))
+        data_obs.append(torch.from_numpy(obs))
+        data_w.append(torch.from_numpy(w[episode]))
+        data_label.append(label)
+        loss = fit(student.train(), opt, torch.cat(data_obs), torch.cat(data_w), torch.cat(data_label), cfg)
+        log.append({"round": it, "played_by": "teacher at the target omegas" if it == 0 else "student",
+                    "samples": int(sum(len(o) for o in data_obs)), "kept_share": float(kept.mean()),
+                    "mean_utility": float((w * returns).sum(1).mean()), "loss": loss})
+    return student.eval(), targets, log
+
+
+def fit(student: MultiHeadActor, opt, obs, w, label, cfg: DistillConfig) -> float:
+    """cfg.epochs passes of minibatch MSE(student(o, w), label); the last epoch's mean loss."""
+    n = len(obs)
+    for _ in range(cfg.epochs):
+        order, total = torch.randperm(n), 0.0
+        for start in range(0, n, cfg.batch_size):
+            idx = order[start:start + cfg.batch_size]
+            loss = torch.nn.functional.mse_loss(student(obs[idx], w[idx]), label[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(idx)
+    return total / n
+
+
+def settings_record(cfg: DistillConfig) -> dict:
+    return {**asdict(cfg), "candidate_seed": CANDIDATE_SEED, "rollout_seed": ROLLOUT_SEED}
