@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
 from .. import bundle, testbed
+from ..device import cpu_capability
 from ..distill import DistillConfig, actor_from_team, distill, settings_record
 from ..errors import MomaError
 from ..metrics import NAMES, summary_line
@@ -46,12 +46,12 @@ def main(argv=None) -> int:
 
     def evaluated(actor):
         cs = evaluate(actor_policy(actor), task_id, 100, 5, seed=EVAL_SEED, max_episode_steps=cfg.max_episode_steps)
-        return {**cs.metrics(), **PROTOCOL, "eval_threads": args.threads, "eval_max_episode_steps": cfg.max_episode_steps}, cs
+        return {**cs.metrics(), **PROTOCOL, "eval_threads": args.threads, "eval_max_episode_steps": cfg.max_episode_steps,
+                "eval_cpu": cpu_capability()}, cs
 
-    before, before_record = teacher_evaluation(Path(args.bundle), cfg)
-    if before is None:  # not recorded under this protocol: evaluate the teacher the same way
-        before, cs = evaluated(teacher)
-        before_record = evaluation_record(cs)
+    # the teacher again, here: its recorded figures may come from another kind of CPU (docs/training.md)
+    before, cs = evaluated(teacher)
+    before_record = evaluation_record(cs)
     metrics, cs = evaluated(student)
     metrics["step"] = manifest.get("training", {}).get("steps")
     record = evaluation_record(cs)
@@ -67,17 +67,6 @@ def main(argv=None) -> int:
     print(f"distilled: {summary_line(metrics)}")
     print(f"bundle written: {out}")
     return 0
-
-
-def teacher_evaluation(teacher: Path, cfg: DistillConfig):
-    """(metrics, record) the teacher bundle recorded under moma-eval's protocol, or (None, None)."""
-    path = teacher / "metrics.json"
-    if not path.is_file() or cfg.max_episode_steps != 1000:
-        return None, None
-    rec = json.loads(path.read_text())
-    if any(rec.get(k) != v for k, v in PROTOCOL.items()) or "utility_returns" not in rec:
-        return None, None
-    return {k: rec[k] for k in (*NAMES, *PROTOCOL, "eval_threads") if k in rec}, rec
 
 
 def card(teacher: Path, args, cfg: DistillConfig, log: list[dict], before: dict, after: dict) -> str:
@@ -98,7 +87,8 @@ def card(teacher: Path, args, cfg: DistillConfig, log: list[dict], before: dict,
               "| round | played by | kept share | mean utility | samples | loss |", "|---|---|---|---|---|---|"]
     lines += [f"| {r['round']} | {r['played_by']} | {r['kept_share']:.2f} | {r['mean_utility']:.1f} | {r['samples']} "
               f"| {r['loss']:.2e} |" for r in log]
-    lines += ["", "Before and after (moma-eval's protocol: 100 + 50 omegas x 5 episodes):", "",
+    lines += ["", f"Before and after, evaluated side by side (moma-eval's protocol: 100 + 50 omegas x 5 episodes, "
+              f"{after['eval_threads']} thread, {after['eval_cpu']}):", "",
               "| metric | teacher | distilled |", "|---|---|---|"]
     lines += [f"| {k} | {before[k]:.4g} | {after[k]:.4g} |" for k in NAMES]
     lines += ["", bundle_metrics_paragraph(after).replace("(return of each objective against omega_0, and the "
