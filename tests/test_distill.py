@@ -103,6 +103,8 @@ def test_moma_distill_writes_an_evaluated_bundle_with_its_card(actor_and_bundle,
     card = (out / "TRAINING.md").read_text()
     assert "## GPI distillation (moma-distill)" in card and f"moma-distill {path} --out {out}" in card
     assert "| eum |" in card and (out / "per_omega.png").stat().st_size > 10_000
+    taught = json.loads((out / "distillation.json").read_text())
+    assert len(taught["candidate_returns"]) == 4 and len(taught["utility_targets"]) == 50 and len(taught["rounds"]) == 2
     for bad, msg in ((["--tolerance", "1.5"], "tolerance is a share in [0, 1)"),
                      (["--iterations", "0"], "iterations must be >= 1")):
         r = run_cli("moma-distill", path, "--out", tmp_path / "x", *bad)

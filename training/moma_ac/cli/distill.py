@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     import torch
 
     from ..evaluation import EVAL_SEED, evaluate, evaluation_record
-    from ..io import atomic_write_text, ensure_writable_dir
+    from ..io import atomic_write_json, atomic_write_text, ensure_writable_dir
     from ..training import actor_policy
     from .export import write_bundle_evaluation
     torch.set_num_threads(args.threads)
@@ -63,6 +63,11 @@ def main(argv=None) -> int:
                             title=f"{task_id} {manifest['algorithm']} bundle, GPI-distilled",
                             before=before_record["utility_returns"], before_label="teacher")
     atomic_write_text(out / "TRAINING.md", card(Path(args.bundle), args, cfg, log, before, metrics))
+    target_w, kept = targets(cs.utility_weights)
+    atomic_write_json(out / "distillation.json", {  # what was taught: the candidates and each EUM omega's target
+        "settings": settings_record(cfg), "rounds": log, "teacher_metrics": before,
+        "candidate_weights": targets.weights.tolist(), "candidate_returns": targets.values.tolist(),
+        "utility_weights": cs.utility_weights.tolist(), "utility_targets": target_w.tolist(), "utility_kept": kept.tolist()})
     print(f"teacher:   {summary_line(before)}")
     print(f"distilled: {summary_line(metrics)}")
     print(f"bundle written: {out}")
