@@ -111,3 +111,14 @@ def test_moma_distill_writes_an_evaluated_bundle_with_its_card(actor_and_bundle,
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = run_cli("moma-distill", path, "--out", path)
     assert r.returncode == 2 and "must not be the teacher bundle" in r.stderr
+
+
+def test_omega_relabel_adds_labelled_omegas_per_visited_state(actor_and_bundle, cheetah_spec):
+    actor, _ = actor_and_bundle
+    base = dict(candidates=3, candidate_episodes=1, iterations=1, episodes=2, epochs=1, max_episode_steps=10)
+    _, _, plain = distill(actor, cheetah_spec.task_id, DistillConfig(**base), progress=False)
+    _, _, dense = distill(actor, cheetah_spec.task_id, DistillConfig(**base, omega_relabel=2), progress=False)
+    assert dense[0]["samples"] == 3 * plain[0]["samples"] == 3 * 20  # the same episodes (2 x 10 steps), 3 omegas each
+    assert dense[0]["mean_utility"] == plain[0]["mean_utility"]
+    with pytest.raises(MomaError, match="omega_relabel must be >= 0"):
+        DistillConfig(omega_relabel=-1).check()

@@ -45,6 +45,9 @@ class DistillConfig:
     """DAgger rounds (round 0 plays the teacher at the target omegas, later rounds the student)"""
     episodes: int = 32
     """episodes per round, each at an omega drawn on the simplex"""
+    omega_relabel: int = 0
+    """extra omegas drawn per visited state, each labelled with teacher(o, its target): teaches the map over the
+    whole simplex, not only at the episodes' omegas (0: the episode's omega only)"""
     vertex_share: float = 0.1
     """share of a round's omegas drawn at the simplex's vertices (single-objective omegas; a Dirichlet misses them)"""
     epochs: int = 4
@@ -57,6 +60,8 @@ class DistillConfig:
     def check(self) -> None:
         if not 0 <= self.tolerance < 1:
             raise MomaError(f"tolerance is a share in [0, 1), got {self.tolerance}")
+        if self.omega_relabel < 0:
+            raise MomaError(f"omega_relabel must be >= 0, got {self.omega_relabel}")
         for name in ("candidates", "candidate_episodes", "iterations", "episodes", "epochs", "batch_size",
                      "max_episode_steps"):
             if getattr(self, name) < 1:
@@ -159,20 +164,24 @@ def distill(teacher: MultiHeadActor, task_id: str, cfg: DistillConfig, progress:
     opt = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate)
     data_obs, data_w, data_label, log = [], [], [], []
     for it in tqdm(range(cfg.iterations), disable=not progress, unit="round", desc="distilling"):
-        w = draw_omegas(rng, cfg.episodes, d, cfg.vertex_share)
+        w = played_w = draw_omegas(rng, cfg.episodes, d, cfg.vertex_share)
         target_w, kept = targets(w)
         player, play_w = (teacher, target_w) if it == 0 else (student, w)
         seeds = [ROLLOUT_SEED + it * 1000 + k for k in range(cfg.episodes)]
         obs, episode, returns = play(player.eval(), pool.take(cfg.episodes), play_w, seeds)
+        w, target_w = w[episode], target_w[episode]
+        if cfg.omega_relabel:
+            extra = draw_omegas(rng, len(obs) * cfg.omega_relabel, d, cfg.vertex_share)
+            obs = np.concatenate([obs, np.tile(obs, (cfg.omega_relabel, 1, 1))])
+            w, target_w = np.concatenate([w, extra]), np.concatenate([target_w, targets(extra)[0]])
         with torch.no_grad():
-            label = teacher(torch.from_numpy(obs), torch.from_numpy(target_w[episode]))
+            data_label.append(teacher(torch.from_numpy(obs), torch.from_numpy(target_w)))
         data_obs.append(torch.from_numpy(obs))
-        data_w.append(torch.from_numpy(w[episode]))
-        data_label.append(label)
+        data_w.append(torch.from_numpy(w))
         loss = fit(student.train(), opt, torch.cat(data_obs), torch.cat(data_w), torch.cat(data_label), cfg)
         log.append({"round": it, "played_by": "teacher at the target omegas" if it == 0 else "student",
                     "samples": int(sum(len(o) for o in data_obs)), "kept_share": float(kept.mean()),
-                    "mean_utility": float((w * returns).sum(1).mean()), "loss": loss})
+                    "mean_utility": float((played_w * returns).sum(1).mean()), "loss": loss})
     return student.eval(), targets, log
 
 
