@@ -122,3 +122,19 @@ def test_omega_relabel_adds_labelled_omegas_per_visited_state(actor_and_bundle, 
     assert dense[0]["mean_utility"] == plain[0]["mean_utility"]
     with pytest.raises(MomaError, match="omega_relabel must be >= 0"):
         DistillConfig(omega_relabel=-1).check()
+
+
+def test_gpi_bound_script_scores_the_teacher_and_the_teacher_at_the_targets(actor_and_bundle, tmp_path):
+    import subprocess
+
+    from conftest import BIN, REPO
+    _, path = actor_and_bundle
+    script = [str(BIN / "python"), str(REPO / "scripts" / "gpi_bound.py")]
+    r = subprocess.run([*script, str(path), "--candidates", "3", "--candidate-episodes", "1", "--max-episode-steps", "10"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert [line.split(":")[0].strip() for line in lines] == ["teacher", "teacher at the targets"]
+    assert all("eum=" in line and "consistency=" in line for line in lines)
+    bad = subprocess.run([*script, str(path), "--tolerance", "2"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "gpi_bound: error: tolerance is a share" in bad.stderr
