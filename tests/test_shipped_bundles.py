@@ -23,6 +23,16 @@ def test_the_three_bundles_are_shipped_with_their_records():
         assert f"eum {recorded['eum']:.2f}" in (b / "TRAINING.md").read_text(), b
 
 
+def test_the_readme_table_shows_each_bundles_recorded_figures():
+    readme = (REPO / "README.md").read_text()
+    for b in SHIPPED:
+        m = json.loads((b / "metrics.json").read_text())
+        row = next(line for line in readme.splitlines() if line.startswith(f"| `{b.name}` |"))
+        cells = [c.strip() for c in row.split("|")[1:-1]]
+        assert cells[2:5] == [f"{m['eum']:.2f}", f"{m['eu_cs']:.2f}", f"{m['consistency']:.3f}"], b.name
+        assert float(cells[5]) == pytest.approx(m["hv"], rel=5e-4), b.name
+
+
 # AVX2 vs AVX512 figures of the shipped bundles: eum, eu_cs, consistency, hv differ by up to 6% (Walker2d eum);
 # cardinality and sparsity by more (Hopper: 3 vs 4 points, sparsity 2.25e4 vs 1.82e4), so those are not compared
 OTHER_CPU_REL = 0.10
