@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import time
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -10,6 +11,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.signals import SignalHandlerOptions
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+LINGER_S = 0.5  # spinning on after a node's `done` completes, so its last replies and messages go out
 
 
 class StartupError(Exception):
@@ -47,6 +49,11 @@ def run_node(node_factory, args=None) -> int:
             executor.spin_once(timeout_sec=0.1)
         if done is not None and done.done():
             code = int(done.result() or 0)
+            # rmw_fastrtps publishes asynchronously: the reply to the request that completed `done` (a lifecycle
+            # shutdown) may still be queued, and exiting at once lost it under load (the caller timed out once)
+            linger = time.monotonic() + LINGER_S
+            while not stop and time.monotonic() < linger:
+                executor.spin_once(timeout_sec=0.05)
     except (StartupError, ParameterException) as e:  # wrong parameter types land here too
         print(f"[ERROR] {e}", file=sys.stderr)
         code = 2
