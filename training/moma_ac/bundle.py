@@ -139,14 +139,11 @@ class AgentPolicy:
     def _torch_modules(self):
         if self._modules is None:
             import torch
-            from .networks import mlp_trunk
+            from .networks import load_linears, mlp_trunk
 
             trunk = mlp_trunk(self.layers[0][0].shape[1], tuple(w.shape[0] for w, _ in self.layers[:-1]))
             head = torch.nn.Linear(self.layers[-1][0].shape[1], self.layers[-1][0].shape[0])
-            with torch.no_grad():
-                for m, (w, b) in zip([*list(trunk)[::2], head], self.layers):  # mlp_trunk: Linear, ReLU, ...
-                    m.weight.copy_(torch.from_numpy(w))
-                    m.bias.copy_(torch.from_numpy(b))
+            load_linears([*list(trunk)[::2], head], self.layers)
             self._modules = (trunk.eval(), head.eval())
         return self._modules
 

@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 from .errors import MomaError
-from .evaluation import evaluate, EnvPool
-from .networks import MultiHeadActor
+from .evaluation import evaluate, EnvPool, run_episodes
+from .networks import MultiHeadActor, load_linears
 from .preferences import sample_simplex
 
 CANDIDATE_SEED = 20_000  # candidate episode e starts from reset(CANDIDATE_SEED + e): not an evaluation start
@@ -104,13 +104,8 @@ def actor_from_team(agents) -> MultiHeadActor:
     m = first.manifest
     actor = MultiHeadActor(first.input_obs_dim, tuple(a.spec.act_dim for a in agents), first.omega_dim,
                            tuple(int(h) for h in m["network"]["hidden"]))
-    with torch.no_grad():
-        for layer, (w, b) in zip(list(actor.trunk)[::2], first.layers[:-1]):
-            layer.weight.copy_(torch.from_numpy(w))
-            layer.bias.copy_(torch.from_numpy(b))
-        for head, a in zip(actor.heads, agents):
-            head.weight.copy_(torch.from_numpy(a.layers[-1][0]))
-            head.bias.copy_(torch.from_numpy(a.layers[-1][1]))
+    load_linears(list(actor.trunk)[::2], first.layers[:-1])
+    load_linears(actor.heads, [a.layers[-1] for a in agents])
     return actor
 
 
@@ -129,24 +124,20 @@ def draw_omegas(rng: np.random.Generator, n: int, d: int, vertex_share: float) -
     return w.astype(np.float32)
 
 
-@torch.no_grad()
 def play(actor: MultiHeadActor, envs: list, play_w: np.ndarray, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Episodes of `actor` conditioned on play_w [B, d]: (visited observations [T, n, o], episode index of each
     [T], returns [B, d])."""
-    obs = np.stack([e.reset_arrays(seed=s) for e, s in zip(envs, seeds)]).astype(np.float32)
-    returns = np.zeros((len(envs), play_w.shape[1]))
-    visited, which, live = [], [], np.arange(len(envs))
-    while len(live):
-        visited.append(obs[live].copy())
+    visited, which = [], []
+
+    def record(obs: np.ndarray, live: np.ndarray) -> None:
+        visited.append(obs)
         which.append(live)
-        actions = actor(torch.from_numpy(obs[live]), torch.from_numpy(play_w[live])).numpy()
-        still = []
-        for k, b in enumerate(live):
-            o, r, term, trunc = envs[b].step_arrays(actions[k])
-            obs[b], returns[b] = o, returns[b] + r
-            if not (term or trunc):
-                still.append(b)
-        live = np.array(still, dtype=np.int64)
+
+    @torch.no_grad()
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return actor(torch.from_numpy(obs), torch.from_numpy(w)).numpy()
+
+    returns = run_episodes(policy, envs, play_w, seeds, visit=record)
     return np.concatenate(visited), np.concatenate(which), returns
 
 

@@ -46,15 +46,21 @@ class EnvPool:
         return self.envs[:n]
 
 
-def run_episodes(policy: Policy, envs: list[testbed.MomaEnv], weights: np.ndarray, seeds: list[int]) -> np.ndarray:
-    """One deterministic episode per (env, weight row, seed), stepped together. Returns [B, d] returns."""
+def run_episodes(policy: Policy, envs: list[testbed.MomaEnv], weights: np.ndarray, seeds: list[int],
+                 visit: Callable[[np.ndarray, np.ndarray], None] | None = None) -> np.ndarray:
+    """One deterministic episode per (env, weight row, seed), stepped together. Returns [B, d] returns.
+    visit(obs of the live episodes [L, n, o] (a copy), their indices [L]) before each step: a recorder
+    (distill.play keeps the visited observations)."""
     B = len(envs)
     obs = np.stack([env.reset_arrays(seed=s) for env, s in zip(envs, seeds)]).astype(np.float32)
     w = np.asarray(weights, dtype=np.float32)
     returns = np.zeros((B, w.shape[1]))
     live = np.arange(B)
     while len(live):
-        actions = policy(obs[live], w[live])
+        live_obs = obs[live]
+        if visit is not None:
+            visit(live_obs, live)
+        actions = policy(live_obs, w[live])
         still = []
         for k, b in enumerate(live):
             o, r, term, trunc = envs[b].step_arrays(actions[k])

@@ -21,6 +21,15 @@ def mlp_trunk(in_dim: int, hidden: tuple[int, ...]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+@torch.no_grad()
+def load_linears(modules, layers) -> None:
+    """Copy numpy (weight [out, in], bias [out]) pairs into nn.Linear modules, in order: a bundle's layers
+    into a trunk's Linears (`list(trunk)[::2]`: mlp_trunk alternates Linear, ReLU) and the heads."""
+    for m, (w, b) in zip(modules, layers, strict=True):
+        m.weight.copy_(torch.from_numpy(w))
+        m.bias.copy_(torch.from_numpy(b))
+
+
 def agent_action(trunk: nn.Module, head: nn.Linear, obs: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """pi_i(o_i, w) = tanh(head_i(trunk([o_i, w]))). obs: [B, obs_dim], w: [B, d] -> [B, act_i].
 
