@@ -3,7 +3,9 @@ omega (the map moma-distill teaches, same settings), evaluated with moma-eval's 
 the distilled bundle is imitation error; the gap between this and eu_cs is the map's (candidates chosen on other
 start states, gaits that fall on some).
 
-    python scripts/gpi_bound.py BUNDLE [--tolerance 0.02] [--candidate-episodes 5]
+    python scripts/gpi_bound.py BUNDLE [MORE_BUNDLES ...] [--tolerance 0.02] [--candidate-episodes 5]
+
+With more bundles (moma-distill's several teachers), each row is played by the teacher its target belongs to.
 """
 from __future__ import annotations
 
@@ -15,14 +17,14 @@ def main(argv=None) -> int:
     import torch
 
     from moma_ac import bundle
-    from moma_ac.distill import DistillConfig, actor_from_team, candidate_map
+    from moma_ac.distill import DistillConfig, actor_from_team, by_source, candidate_map
     from moma_ac.errors import MomaError
     from moma_ac.evaluation import EVAL_SEED, EnvPool, evaluate
     from moma_ac.metrics import summary_line
     from moma_ac.training import actor_policy
 
     p = argparse.ArgumentParser(prog="gpi_bound", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bundle")
+    p.add_argument("bundle", nargs="+")
     p.add_argument("--tolerance", type=float, default=DistillConfig.tolerance)
     p.add_argument("--candidates", type=int, default=DistillConfig.candidates)
     p.add_argument("--candidate-episodes", type=int, default=DistillConfig.candidate_episodes)
@@ -32,21 +34,22 @@ def main(argv=None) -> int:
         cfg = DistillConfig(tolerance=args.tolerance, candidates=args.candidates,
                             candidate_episodes=args.candidate_episodes, max_episode_steps=args.max_episode_steps)
         cfg.check()
-        agents = bundle.load_team(args.bundle)
+        teams = [bundle.load_team(b) for b in args.bundle]
     except MomaError as e:
         print(f"gpi_bound: error: {e}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)
-    task = agents[0].manifest["task_id"]
-    teacher = actor_from_team(agents).eval()
+    task = teams[0][0].manifest["task_id"]
+    teachers = [actor_from_team(team).eval() for team in teams]
     pool = EnvPool(task, cfg.max_episode_steps)
-    targets = candidate_map(teacher, task, cfg, pool)
-    play = actor_policy(teacher)
+    targets = candidate_map(teachers, task, cfg, pool)
+    plays = [actor_policy(t) for t in teachers]
 
     def remapped(obs, w):
-        return play(obs, targets(w)[0])
+        target_w, source, _ = targets(w)
+        return by_source(plays, source, obs, target_w)
 
-    for name, policy in (("teacher", play), ("teacher at the targets", remapped)):
+    for name, policy in (("teacher", plays[0]), ("teacher at the targets", remapped)):
         cs = evaluate(policy, task, 100, 5, seed=EVAL_SEED, pool=pool, max_episode_steps=cfg.max_episode_steps)
         print(f"{name:>22}: {summary_line(cs.metrics())}")
     return 0

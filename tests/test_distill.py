@@ -8,7 +8,7 @@ import torch
 
 from conftest import run_cli
 from moma_ac import bundle
-from moma_ac.distill import DistillConfig, TargetMap, actor_from_team, distill, play
+from moma_ac.distill import DistillConfig, TargetMap, actor_from_team, by_source, distill, play, play_by_source
 from moma_ac.errors import MomaError
 from moma_ac.evaluation import EnvPool
 
@@ -20,19 +20,19 @@ VALUES = np.array([[10, 0], [8, 1], [1, 1], [3, 7], [0, 10]], dtype=np.float64)
 def test_a_failing_omega_is_taught_the_acceptable_behaviour_nearest_its_own():
     # at (0.5, 0.5): utilities 5, 4.5, 1, 5, 5; tolerance 0.15 accepts >= 4.25: candidates 0, 1, 3, 4, and (1, 1) is
     # nearest (ranges scaled) to candidate 3's (3, 7): the smallest change of behaviour that is good enough
-    target, kept = TargetMap(WEIGHTS, VALUES, 0.15)(np.array([[0.5, 0.5]]))
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.15)(np.array([[0.5, 0.5]]))
     assert not kept[0] and np.allclose(target[0], [0.25, 0.75])
     # tolerance 0: only the best under w is acceptable; at (0.6, 0.4) (nearest: the fallen (0.5, 0.5)) that is
     # (1, 0)'s behaviour (utilities 6, 5.2, 1, 4.6, 4)
-    target, kept = TargetMap(WEIGHTS, VALUES, 0.0)(np.array([[0.6, 0.4]]))
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.0)(np.array([[0.6, 0.4]]))
     assert not kept[0] and np.allclose(target[0], [1, 0])
 
 
 def test_an_omega_within_tolerance_keeps_its_own_conditioning():
     w = np.array([[0.74, 0.26]])  # nearest candidate (0.75, 0.25): utility 6.18 against the best 7.4
-    target, kept = TargetMap(WEIGHTS, VALUES, 0.2)(w)  # accepts >= 5.92
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.2)(w)  # accepts >= 5.92
     assert kept[0] and np.array_equal(target[0], w[0].astype(np.float32))
-    target, kept = TargetMap(WEIGHTS, VALUES, 0.15)(w)  # accepts >= 6.29: only (1, 0)
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.15)(w)  # accepts >= 6.29: only (1, 0)
     assert not kept[0] and np.allclose(target[0], [1, 0])
 
 
@@ -40,11 +40,57 @@ def test_every_target_is_acceptable_under_its_omega():
     rng = np.random.default_rng(0)
     w = rng.dirichlet(np.ones(2), 500)
     for tol in (0.0, 0.05, 0.3):
-        target, kept = TargetMap(WEIGHTS, VALUES, tol)(w)
+        target, _, kept = TargetMap(WEIGHTS, VALUES, tol)(w)
         row = np.argmin(((target[:, None] - WEIGHTS[None]) ** 2).sum(-1), axis=1)  # the candidate taught (or nearest)
         utility, best = (w * VALUES[row]).sum(1), (w @ VALUES.T).max(1)
         assert np.all(utility >= best - tol * np.abs(best) - 1e-9)
         assert np.array_equal(kept, np.all(target == w.astype(np.float32), axis=1))
+
+
+def test_a_second_teachers_candidates_compete_and_own_behaviour_stays_the_first_teachers():
+    # teacher 1 = teacher 0 except that its (0.5, 0.5) policy does not fall: (6, 6)
+    values_1 = VALUES.copy()
+    values_1[2] = [6, 6]
+    targets = TargetMap(np.concatenate([WEIGHTS, WEIGHTS]), np.concatenate([VALUES, values_1]), 0.15,
+                        np.repeat([0, 1], len(WEIGHTS)))
+    # at (0.5, 0.5) the own behaviour is teacher 0's fallen (1, 1); only teacher 1's (6, 6) is acceptable (>= 5.1):
+    # the same omega, from the other teacher, so not kept
+    target, source, kept = targets(np.array([[0.5, 0.5], [1.0, 0.0]]))
+    assert np.allclose(target[0], [0.5, 0.5]) and source[0] == 1 and not kept[0]
+    assert kept[1] and source[1] == 0 and np.allclose(target[1], [1, 0])  # both have (10, 0): keep the first's
+    rng = np.random.default_rng(1)
+    w = rng.dirichlet(np.ones(2), 300)
+    target, source, kept = targets(w)
+    taught = np.array([np.argmin(((targets.weights[targets.sources == k] - t) ** 2).sum(-1)) + k * len(WEIGHTS)
+                       for t, k in zip(target, source)])
+    utility, best = (w * targets.values[taught]).sum(1), (w @ targets.values.T).max(1)
+    assert np.all(utility >= best - 0.15 * np.abs(best) - 1e-9) and set(source) == {0, 1}
+    assert np.all(source[kept] == 0)
+
+
+def test_by_source_and_play_by_source_give_each_row_its_own_teacher(actor_and_bundle, cheetah_spec):
+    first, _ = actor_and_bundle
+    torch.manual_seed(11)
+    from moma_ac.networks import MultiHeadActor
+    s = cheetah_spec
+    second = MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (32,))
+    w = np.array([[1, 0], [0.5, 0.5], [0.2, 0.8], [0, 1]], dtype=np.float32)
+    source = np.array([1, 0, 1, 0])
+    obs, episode, returns = play_by_source([first, second], source, EnvPool(s.task_id, 12).take(4), w, [5, 6, 7, 8])
+    for k, actor in enumerate([first, second]):  # each teacher's episodes as it plays them alone, in one batch
+        mine = np.flatnonzero(source == k)
+        alone_obs, alone_episode, alone_returns = play(actor, EnvPool(s.task_id, 12).take(2), w[mine], [5 + int(b) for b in mine])
+        assert np.array_equal(obs[np.isin(episode, mine)], alone_obs)
+        assert np.array_equal(episode[np.isin(episode, mine)], mine[alone_episode])
+        assert np.array_equal(returns[mine], alone_returns)
+    src = np.where(np.arange(len(obs)) % 3 == 0, 1, 0)
+    label = by_source([lambda o, v: first(torch.from_numpy(o), torch.from_numpy(v)).detach().numpy(),
+                       lambda o, v: second(torch.from_numpy(o), torch.from_numpy(v)).detach().numpy()],
+                      src, obs, w[episode])
+    with torch.no_grad():
+        want = np.where(src[:, None, None] == 1, second(torch.from_numpy(obs), torch.from_numpy(w[episode])).numpy(),
+                        first(torch.from_numpy(obs), torch.from_numpy(w[episode])).numpy())
+    np.testing.assert_allclose(label, want, rtol=0, atol=1e-6)
 
 
 def test_teacher_rebuilt_from_a_bundle_is_the_exported_actor(actor_and_bundle, cheetah_spec):
@@ -76,7 +122,7 @@ def test_distilled_student_acts_as_the_teacher_at_its_target_omegas(actor_and_bu
     assert log[-1]["samples"] > log[0]["samples"] > 0
     # fresh omegas and start states: the student at w against the teacher at target(w), on the teacher's states
     w = np.array([[1, 0], [0.6, 0.4], [0.3, 0.7], [0, 1]], dtype=np.float32)
-    target_w, kept = targets(w)
+    target_w, _, kept = targets(w)
     assert not kept.all()  # something to learn (tolerance 0 keeps only omegas whose own behaviour is the best)
     obs, episode, _ = play(actor, EnvPool(cheetah_spec.task_id, 25).take(4), target_w, [777, 778, 779, 780])
     o = torch.from_numpy(obs)
@@ -110,7 +156,32 @@ def test_moma_distill_writes_an_evaluated_bundle_with_its_card(actor_and_bundle,
         r = run_cli("moma-distill", path, "--out", tmp_path / "x", *bad)
         assert r.returncode == 2 and msg in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = run_cli("moma-distill", path, "--out", path)
-    assert r.returncode == 2 and "must not be the teacher bundle" in r.stderr
+    assert r.returncode == 2 and "must not be a teacher bundle" in r.stderr
+
+
+def test_moma_distill_with_two_teachers_records_both(actor_and_bundle, second_bundle, tmp_path):
+    from moma_ac import testbed
+    from moma_ac.networks import MultiHeadActor
+    _, path = actor_and_bundle
+    out = tmp_path / "union"
+    tiny = ["--candidates", "3", "--candidate-episodes", "1", "--iterations", "1", "--episodes", "4", "--tolerance",
+            "0", "--max-episode-steps", "12", "--no-progress"]
+    r = run_cli("moma-distill", path, second_bundle, "--out", out, *tiny)
+    assert r.returncode == 0, r.stderr
+    assert f"teacher {second_bundle}: eum=" in r.stdout
+    taught = json.loads((out / "distillation.json").read_text())
+    assert taught["teachers"] == [str(path), str(second_bundle)] and taught["candidate_teachers"] == [0, 0, 0, 1, 1, 1]
+    assert set(taught["utility_target_teachers"]) <= {0, 1} and len(taught["other_teachers_metrics"]) == 1
+    assert bundle.read_manifest(out)["training"]["config"]["distillation"]["other_teachers"] == [str(second_bundle)]
+    card = (out / "TRAINING.md").read_text()
+    assert f"moma-distill {path} {second_bundle} --out {out}" in card and f"| metric | teacher | `{second_bundle}` | distilled |" in card
+    walker = testbed.task_spec("Walker2d-2x3")
+    other = bundle.export(MultiHeadActor(walker.obs_dim, walker.act_dims, walker.n_objectives, (16,)), walker,
+                          tmp_path / "walker", algorithm="moma-td3", steps=0, seed=0)
+    r = run_cli("moma-distill", path, other, "--out", tmp_path / "x", *tiny)
+    assert r.returncode == 2 and "is a Walker2d-2x3 bundle, the first teacher a HalfCheetah-2x3 one" in r.stderr, r.stderr
+    r = run_cli("moma-distill", path, second_bundle, "--out", second_bundle)
+    assert r.returncode == 2 and "must not be a teacher bundle" in r.stderr
 
 
 def test_omega_relabel_adds_labelled_omegas_per_visited_state(actor_and_bundle, cheetah_spec):

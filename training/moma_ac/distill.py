@@ -15,6 +15,11 @@ maps (o_i, w) -> a_i alone, decentralised, with nothing added to deployment.
 3. DAgger (Ross et al. 2011): omegas drawn on the simplex, episodes played by the teacher at the target omegas
    (round 0) then by the student, every visited (o, w) labelled with teacher(o, target(w)); the student, a copy
    of the teacher, regresses on the aggregated set (MSE on the actions).
+
+Several teachers (other runs of the same task): GPI over the union of their policies. Every teacher's candidates
+compete in step 2; a target is then (teacher, omega), and the label teacher_k(o, target omega). "Own behaviour"
+stays the first teacher's, the one the student is copied from (Walker2d: one run walks fast at the speed end,
+another stands at the energy end; neither alone has both).
 """
 from __future__ import annotations
 
@@ -77,20 +82,28 @@ class TargetMap:
     weights: np.ndarray  # [C, d] candidate omegas
     values: np.ndarray  # [C, d] the teacher's mean return at each
     tolerance: float
+    sources: np.ndarray | None = None  # [C] which teacher each candidate is (None: all the first)
 
-    def __call__(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """w [B, d] -> (target omegas [B, d] float32, kept [B] bool: the target is w itself)."""
+    def __post_init__(self):
+        if self.sources is None:
+            self.sources = np.zeros(len(self.weights), dtype=np.int64)
+
+    def __call__(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """w [B, d] -> (target omegas [B, d] float32, their teacher [B] int, kept [B] bool: the first teacher at
+        w itself)."""
         w = np.atleast_2d(np.asarray(w, dtype=np.float64))
         utility = w @ self.values.T  # [B, C]
         best = utility.max(axis=1, keepdims=True)
         acceptable = utility >= best - self.tolerance * np.abs(best)
-        own = np.argmin(((w[:, None] - self.weights[None]) ** 2).sum(-1), axis=1)  # nearest candidate
+        first = np.flatnonzero(self.sources == 0)  # own behaviour: the first teacher's nearest candidate
+        own = first[np.argmin(((w[:, None] - self.weights[first][None]) ** 2).sum(-1), axis=1)]
         kept = acceptable[np.arange(len(w)), own]
         scale = np.ptp(self.values, axis=0) + 1e-9  # returns' ranges differ by objective (velocity vs energy)
         change = (((self.values[None] - self.values[own][:, None]) / scale) ** 2).sum(-1)
         change[~acceptable] = np.inf
-        target = np.where(kept[:, None], w, self.weights[change.argmin(axis=1)])
-        return target.astype(np.float32), kept
+        pick = change.argmin(axis=1)
+        target = np.where(kept[:, None], w, self.weights[pick])
+        return target.astype(np.float32), np.where(kept, 0, self.sources[pick]), kept
 
 
 def actor_from_team(agents) -> MultiHeadActor:
@@ -109,12 +122,35 @@ def actor_from_team(agents) -> MultiHeadActor:
     return actor
 
 
-def candidate_map(teacher: MultiHeadActor, task_id: str, cfg: DistillConfig, pool: EnvPool) -> TargetMap:
+def candidate_map(teachers: list[MultiHeadActor], task_id: str, cfg: DistillConfig, pool: EnvPool) -> TargetMap:
+    """Each teacher at cfg.candidates equally spaced omegas, from the same candidate start states."""
     from .training import actor_policy
 
-    cs = evaluate(actor_policy(teacher), task_id, cfg.candidates, cfg.candidate_episodes, seed=CANDIDATE_SEED,
-                  pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0)
-    return TargetMap(cs.weights, cs.returns, cfg.tolerance)
+    sets = [evaluate(actor_policy(t), task_id, cfg.candidates, cfg.candidate_episodes, seed=CANDIDATE_SEED,
+                     pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0) for t in teachers]
+    return TargetMap(np.concatenate([cs.weights for cs in sets]), np.concatenate([cs.returns for cs in sets]),
+                     cfg.tolerance, np.repeat(np.arange(len(sets)), [len(cs.weights) for cs in sets]))
+
+
+def by_source(fns: list, source: np.ndarray, *arrays: np.ndarray) -> np.ndarray:
+    """Row r of the result is fns[source[r]](the arrays' row r): each teacher's rows in one batch."""
+    out = None
+    for k, fn in enumerate(fns):
+        rows = np.flatnonzero(source == k)
+        if len(rows):
+            part = fn(*(a[rows] for a in arrays))
+            if out is None:
+                out = np.empty((len(source), *part.shape[1:]), dtype=part.dtype)
+            out[rows] = part
+    return out
+
+
+def actor_fn(actor: MultiHeadActor):
+    """numpy (obs [B, n, o], w [B, d]) -> actions [B, n, a] of the whole actor (the labels' and play's forward)."""
+    @torch.no_grad()
+    def act(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        return actor(torch.from_numpy(obs), torch.from_numpy(w)).numpy()
+    return act
 
 
 def draw_omegas(rng: np.random.Generator, n: int, d: int, vertex_share: float) -> np.ndarray:
@@ -133,44 +169,60 @@ def play(actor: MultiHeadActor, envs: list, play_w: np.ndarray, seeds: list[int]
         visited.append(obs)
         which.append(live)
 
-    @torch.no_grad()
-    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
-        return actor(torch.from_numpy(obs), torch.from_numpy(w)).numpy()
-
-    returns = run_episodes(policy, envs, play_w, seeds, visit=record)
+    returns = run_episodes(actor_fn(actor), envs, play_w, seeds, visit=record)
     return np.concatenate(visited), np.concatenate(which), returns
 
 
-def distill(teacher: MultiHeadActor, task_id: str, cfg: DistillConfig, progress: bool = True):
-    """(student actor, TargetMap, one log row per DAgger round). The teacher is not changed."""
+def play_by_source(actors: list[MultiHeadActor], source: np.ndarray, envs: list, play_w: np.ndarray,
+                   seeds: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """play() with episode b played by actors[source[b]]."""
+    visited, which, returns = [], [], np.zeros((len(envs), play_w.shape[1]))
+    for k, actor in enumerate(actors):
+        mine = np.flatnonzero(source == k)
+        if len(mine):
+            obs, episode, returns[mine] = play(actor, [envs[b] for b in mine], play_w[mine], [seeds[b] for b in mine])
+            visited.append(obs)
+            which.append(mine[episode])
+    return np.concatenate(visited), np.concatenate(which), returns
+
+
+def distill(teachers: MultiHeadActor | list[MultiHeadActor], task_id: str, cfg: DistillConfig, progress: bool = True):
+    """(student actor, TargetMap, one log row per DAgger round). The student starts as a copy of the first teacher;
+    the teachers are not changed."""
     from tqdm import tqdm
 
     cfg.check()
+    teachers = [teachers] if isinstance(teachers, MultiHeadActor) else list(teachers)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    d = teacher.n_objectives
+    d = teachers[0].n_objectives
     pool = EnvPool(task_id, cfg.max_episode_steps)
-    targets = candidate_map(teacher, task_id, cfg, pool)
-    student = copy.deepcopy(teacher).train()
+    targets = candidate_map(teachers, task_id, cfg, pool)
+    label_fns = [actor_fn(t.eval()) for t in teachers]
+    played_by_teachers = "teacher at the target omegas" if len(teachers) == 1 else "teachers at the targets"
+    student = copy.deepcopy(teachers[0]).train()
     opt = torch.optim.Adam(student.parameters(), lr=cfg.learning_rate)
     data_obs, data_w, data_label, log = [], [], [], []
     for it in tqdm(range(cfg.iterations), disable=not progress, unit="round", desc="distilling"):
         w = played_w = draw_omegas(rng, cfg.episodes, d, cfg.vertex_share)
-        target_w, kept = targets(w)
-        player, play_w = (teacher, target_w) if it == 0 else (student, w)
+        target_w, source, kept = targets(w)
         seeds = [ROLLOUT_SEED + it * 1000 + k for k in range(cfg.episodes)]
-        obs, episode, returns = play(player.eval(), pool.take(cfg.episodes), play_w, seeds)
-        w, target_w = w[episode], target_w[episode]
+        if it == 0:  # the teachers at the targets
+            obs, episode, returns = play_by_source(teachers, source, pool.take(cfg.episodes), target_w, seeds)
+        else:
+            obs, episode, returns = play(student.eval(), pool.take(cfg.episodes), w, seeds)
+        w, target_w, source = w[episode], target_w[episode], source[episode]
         if cfg.omega_relabel:
             extra = draw_omegas(rng, len(obs) * cfg.omega_relabel, d, cfg.vertex_share)
+            extra_target, extra_source, _ = targets(extra)
             obs = np.concatenate([obs, np.tile(obs, (cfg.omega_relabel, 1, 1))])
-            w, target_w = np.concatenate([w, extra]), np.concatenate([target_w, targets(extra)[0]])
-        with torch.no_grad():
-            data_label.append(teacher(torch.from_numpy(obs), torch.from_numpy(target_w)))
+            w, target_w = np.concatenate([w, extra]), np.concatenate([target_w, extra_target])
+            source = np.concatenate([source, extra_source])
+        data_label.append(torch.from_numpy(by_source(label_fns, source, obs, target_w)))
         data_obs.append(torch.from_numpy(obs))
         data_w.append(torch.from_numpy(w))
         loss = fit(student.train(), opt, torch.cat(data_obs), torch.cat(data_w), torch.cat(data_label), cfg)
-        log.append({"round": it, "played_by": "teacher at the target omegas" if it == 0 else "student",
+        log.append({"round": it, "played_by": "student" if it else played_by_teachers,
                     "samples": int(sum(len(o) for o in data_obs)), "kept_share": float(kept.mean()),
                     "mean_utility": float((played_w * returns).sum(1).mean()), "loss": loss})
     return student.eval(), targets, log
