@@ -17,15 +17,19 @@ renice -n 19 $$ >/dev/null
 echo 19 > /proc/self/autogroup 2>/dev/null || true
 . .venv/bin/activate
 RUNS=${RUNS:-runs/paper-study}
-KEEP=results/paper-study/runs
+KEEP=${KEEP:-results/paper-study/runs}
 
 collect() {
   [ -d "$RUNS" ] || return 0
   find "$RUNS" -name done.json | while read -r done; do
     run=$(dirname "$done"); dest="$KEEP/${run#"$RUNS"/}"
-    mkdir -p "$dest"
+    mkdir -p "$dest"; abs=$(realpath "$dest")
     (cd "$run" && find . \( -name config.json -o -name 'metrics.*' -o -name overestimation.json -o -name done.json \) \
-       -not -path '*/checkpoint/*' -print0 | xargs -0 -I{} cp --parents {} "$OLDPWD/$dest/")
+       -not -path '*/checkpoint/*' -print0 | xargs -0 -I{} cp --parents {} "$abs/")
+    # the final shared actor of each MOMA run as a bundle (~0.7 MB): a teacher for moma-distill in later sessions
+    if [[ $run == */moma-* && -d $run/checkpoint && ! -d $dest/bundle ]]; then
+      moma-export "$run" --out "$dest/bundle" >/dev/null
+    fi
   done
 }
 if [ "${1:-}" = collect ]; then collect; exit 0; fi
