@@ -127,6 +127,33 @@ def test_the_studys_collected_runs_are_not_ignored_by_git():
     assert subprocess.run(["git", "check-ignore", "-q", "runs/paper-study/x"], cwd=REPO).returncode == 0
 
 
+def test_the_studys_collect_keeps_records_and_each_moma_runs_final_actor(tmp_path):
+    """results/paper-study/run.sh collect: a finished run's records (not its checkpoint) are copied, and a MOMA
+    run's final actor is exported as a bundle (a moma-distill teacher in later sessions); rerunning is a no-op."""
+    import os
+    import subprocess
+    from conftest import REPO
+    from moma_ac import bundle
+    runs, keep = tmp_path / "runs", tmp_path / "keep"
+    for algo in ("moma-td3", "ind-td3"):
+        run = runs / "HalfCheetah-2x3" / algo / "seed_0"
+        r = run_cli("moma-train", "--task", "HalfCheetah-2x3", "--algo", algo, "--steps", "200", "--seed", "0",
+                    "--out", run, "--checkpoint-every", "200", "--max-episode-steps", "100", "--eval-weights", "3",
+                    "--eval-episodes", "1", "--no-progress")
+        assert r.returncode == 0, r.stderr
+        (run / "done.json").write_text("{}")
+    env = {**os.environ, "RUNS": str(runs), "KEEP": str(keep)}
+    for _ in range(2):
+        r = subprocess.run([str(REPO / "results/paper-study/run.sh"), "collect"], env=env, capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    moma, ind = keep / "HalfCheetah-2x3" / "moma-td3" / "seed_0", keep / "HalfCheetah-2x3" / "ind-td3" / "seed_0"
+    for d in (moma, ind):
+        assert {"config.json", "metrics.csv", "metrics.json", "done.json"} <= {p.name for p in d.iterdir()}
+        assert not (d / "checkpoint").exists()
+    assert len(bundle.load_team(moma / "bundle")) == 2 and not (ind / "bundle").exists()
+
+
 def test_report_refuses_a_bootstrap_of_no_resamples(tmp_path):
     res = run_cli("moma-report", tmp_path, "--bootstrap-reps", "0")
     assert res.returncode == 2 and "--bootstrap-reps must be >= 1, got 0" in res.stderr, res.stderr
