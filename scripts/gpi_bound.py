@@ -52,6 +52,9 @@ def main(argv=None) -> int:
     for name, policy in (("teacher", plays[0]), ("teacher at the targets", remapped)):
         cs = evaluate(policy, task, 100, 5, seed=EVAL_SEED, pool=pool, max_episode_steps=cfg.max_episode_steps)
         print(f"{name:>22}: {summary_line(cs.metrics())}")
+    _, source, kept = targets(cs.utility_weights)
+    shares = ", ".join(f"{path}: {int((source == k).sum())}" for k, path in enumerate(args.bundle))
+    print(f"the {len(source)} EUM omegas' targets by teacher: {shares} ({int(kept.sum())} keep their own behaviour)")
     return 0
 
 

@@ -204,8 +204,9 @@ def test_gpi_bound_script_scores_the_teacher_and_the_teacher_at_the_targets(acto
     r = subprocess.run([*script, str(path), "--candidates", "3", "--candidate-episodes", "1", "--max-episode-steps", "10"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    lines = r.stdout.splitlines()
+    *lines, shares = r.stdout.splitlines()
     assert [line.split(":")[0].strip() for line in lines] == ["teacher", "teacher at the targets"]
     assert all("eum=" in line and "consistency=" in line for line in lines)
+    assert shares.startswith(f"the 50 EUM omegas' targets by teacher: {path}: 50 (")  # one teacher plays them all
     bad = subprocess.run([*script, str(path), "--tolerance", "2"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "gpi_bound: error: tolerance is a share" in bad.stderr
