@@ -2,6 +2,7 @@
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import time
@@ -15,6 +16,7 @@ from moma_ac.algos import make_config
 from moma_ac.errors import MomaError
 from moma_ac.outer_loop import budgets, train_outer_loop
 from moma_ac.report import welch
+from moma_ac.sweep import Job, steps_done
 from moma_ac.training import RunConfig
 
 
@@ -49,6 +51,17 @@ def test_outer_loop_splits_budget_and_covers_with_grid_policies(tmp_path):
     assert [r["wall_s"] for r in rows] == sorted(r["wall_s"] for r in rows)
     assert set(map(tuple, row["front"])) <= set(map(tuple, row["returns"]))
     assert json.loads((tmp_path / "outer" / "config.json").read_text())["grid"] == [[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]]
+    # the sweep's step bar counts the members' progress files (or their checkpoints), then the whole run once done
+    job = Job("Hopper-3x1", "outer-td3", 0, 301, str(tmp_path / "outer"))
+    assert [json.loads((tmp_path / "outer" / f"omega_{k}" / "progress.json").read_text())["step"]
+            for k in range(3)] == [101, 100, 100]
+    assert steps_done(job) == 301
+    (tmp_path / "outer" / "omega_2" / "progress.json").unlink()
+    assert steps_done(job) == 301  # its checkpoint says the same
+    shutil.rmtree(tmp_path / "outer" / "omega_2" / "checkpoint")
+    assert steps_done(job) == 201
+    (tmp_path / "outer" / "done.json").write_text("{}")
+    assert steps_done(job) == 301
 
 
 SWEEP = ["--tasks", "HalfCheetah-2x3,HalfCheetah-6x1", "--algos", "moma-td3,ind-td3", "--seeds", "2", "--steps", "300",
@@ -127,9 +140,10 @@ def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
             "--tensorboard", tmp_path / "tb"]
     res = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--seeds", "1", "--steps", "120",
                   "--eval-every-episodes", "5", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
-                  "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "1", "--no-progress",
+                  "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "1",
                   "--name", "shipped", *opts, "--out", out, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
+    assert "120/120" in res.stderr and "runs 1/1 done; last: HalfCheetah-2x3 shipped seed 0" in res.stderr  # the step bar
     cfg = json.loads((out / "HalfCheetah-2x3" / "shipped" / "seed_0" / "config.json").read_text())
     assert cfg["run"]["algo"] == "moma-td3" and cfg["run"]["utility_weights"] == 4 and cfg["run"]["threads"] == 1
     # one TensorBoard dir per run, named like its run directory

@@ -72,6 +72,26 @@ def jobs_for(root, tasks, algos, seeds: int, steps: int, name: str | None = None
             for s in range(seeds) for t in tasks for a in algos]
 
 
+def steps_done(job: Job) -> int:
+    """Environment steps the job's run has made: job.steps once done; else, over its Trainer directories (one, or
+    the outer loop's members), each one's progress file or last checkpoint, whichever is further."""
+    from .training import PROGRESS_FILE
+
+    root = Path(job.out)
+    if (root / "done.json").is_file():
+        return job.steps
+    total = 0
+    for config in root.rglob("config.json"):
+        d, step = config.parent, 0
+        for record in (d / PROGRESS_FILE, d / "checkpoint" / "state.json"):
+            try:
+                step = max(step, int(json.loads(record.read_text())["step"]))
+            except (OSError, ValueError, KeyError, TypeError):  # absent, or being replaced right now
+                pass
+        total += step
+    return min(total, job.steps)
+
+
 def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:
     """Run `jobs` as Ray tasks; finished runs are read back without Ray work."""
     import ray
@@ -88,14 +108,19 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
         try:
             remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
             futures = {remote.remote(j): j for j in todo}
-            bar = tqdm(total=len(jobs), initial=len(results), disable=not progress, unit="run")
+            # in environment steps over all runs (a run takes hours): the ETA means something; runs done beside it
+            bar = tqdm(total=sum(j.steps for j in jobs), disable=not progress, unit="step", unit_scale=True,
+                       dynamic_ncols=True)
+            last = ""
             while futures:
-                ready, _ = ray.wait(list(futures), num_returns=1)
+                ready, _ = ray.wait(list(futures), num_returns=1, timeout=10.0)
                 for f in ready:
                     j = futures.pop(f)
                     results[j.out] = ray.get(f)
-                    bar.set_postfix_str(f"{j.task} {j.method or j.algo} seed {j.seed}: eum {results[j.out]['eum']:.0f}")
-                    bar.update(1)
+                    last = f"; last: {j.task} {j.method or j.algo} seed {j.seed} eum {results[j.out]['eum']:.0f}"
+                if progress:
+                    bar.n = sum(steps_done(j) for j in jobs)
+                    bar.set_postfix_str(f"runs {len(results)}/{len(jobs)} done{last}")
             bar.close()
         finally:
             ray.shutdown()

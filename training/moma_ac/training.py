@@ -26,6 +26,8 @@ from .preferences import sample_simplex
 from .tracking import tracker_for
 
 METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
+PROGRESS_FILE = "progress.json"  # {step, steps, episode, wall_s} of a run in flight, every PROGRESS_EVERY_S
+PROGRESS_EVERY_S = 5.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -235,10 +237,16 @@ class Trainer:
         bar = tqdm(total=run.steps, initial=st["step"], disable=not self.progress, unit="step",
                    dynamic_ncols=True, mininterval=1.0)
         t0, wall0, last_step = time.perf_counter(), st["wall_s"], st["step"]
+        last_progress = -PROGRESS_EVERY_S
         try:
             while st["step"] < run.steps:
                 ret = self.run_episode()
                 st["wall_s"] = wall0 + time.perf_counter() - t0
+                if time.perf_counter() - last_progress >= PROGRESS_EVERY_S or st["step"] >= run.steps:
+                    # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
+                    atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
+                                                                 "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
+                    last_progress = time.perf_counter()
                 bar.update(st["step"] - last_step)
                 last_step = st["step"]
                 post = {"ret": np.array2string(ret, precision=0, separator=","),
