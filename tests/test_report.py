@@ -143,10 +143,13 @@ def test_the_studys_collect_keeps_records_and_each_moma_runs_final_actor(tmp_pat
         assert r.returncode == 0, r.stderr
         (run / "done.json").write_text("{}")
     env = {**os.environ, "RUNS": str(runs), "KEEP": str(keep)}
+    group = open("/proc/self/autogroup").read() if os.path.exists("/proc/self/autogroup") else None
     for _ in range(2):
         r = subprocess.run([str(REPO / "results/paper-study/run.sh"), "collect"], env=env, capture_output=True,
                            text=True, timeout=300)
         assert r.returncode == 0, r.stderr
+    if group is not None:  # only training lowers the session's scheduling group: collect ran in ours
+        assert open("/proc/self/autogroup").read() == group
     moma, ind = keep / "HalfCheetah-2x3" / "moma-td3" / "seed_0", keep / "HalfCheetah-2x3" / "ind-td3" / "seed_0"
     for d in (moma, ind):
         assert {"config.json", "metrics.csv", "metrics.json", "done.json"} <= {p.name for p in d.iterdir()}

@@ -56,8 +56,9 @@ def test_markers_and_joint_states_match_mujoco(ros, actor_and_bundle, tmp_path):
         joints = first(got["joints"], lambda m: m.header.stamp)
         tfs = first(got["tf"], lambda m: m.transforms[0].header.stamp)
     # the sim publishes these at full lockstep speed with a depth of 10: a listener slowed by a loaded machine
-    # may miss some (KEEP_LAST replaces them); every one received is checked below
-    assert min(len(markers), len(joints), len(tfs)) >= 10, (len(markers), len(joints), len(tfs))
+    # may miss some (KEEP_LAST replaces them; 9 of 30 arrived once beside two training runs); every one received
+    # is checked below, and at least a sixth of the episode must arrive for the checks to mean something
+    assert min(len(markers), len(joints), len(tfs)) >= STEPS // 6, (len(markers), len(joints), len(tfs))
     for msg in markers:
         m0 = msg.markers[0]
         k = round((m0.header.stamp.sec + m0.header.stamp.nanosec * 1e-9) / dt)

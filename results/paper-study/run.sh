@@ -8,13 +8,6 @@
 # still holds it. STATUS.md says what is done, running and left.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-# lowest CPU priority (inherited by Ray and its workers): tests and benchmarks run beside it get the CPU first.
-# Never SIGSTOP the Ray workers: after a pause of minutes the raylet's keepalive watchdog kills them (seen in
-# session 7: "RPC error: keepalive watchdog timeout"; the runs then resume from their last checkpoint).
-renice -n 19 $$ >/dev/null
-# with autogroup scheduling (the default here) nice only orders processes within one session: lower the
-# session's group too, so the runs yield to a test suite started from another shell
-echo 19 > /proc/self/autogroup 2>/dev/null || true
 . .venv/bin/activate
 RUNS=${RUNS:-runs/paper-study}
 KEEP=${KEEP:-results/paper-study/runs}
@@ -36,6 +29,14 @@ if [ "${1:-}" = collect ]; then collect; exit 0; fi
 # `run.sh pack` before a session ends: the unfinished runs' resume capsules (committed; checkpoints are not)
 CAPSULES=results/paper-study/capsules
 if [ "${1:-}" = pack ]; then exec moma-capsule pack "$RUNS" "$CAPSULES"; fi
+# training from here on, at the lowest CPU priority (inherited by Ray and its workers): tests and benchmarks run
+# beside it get the CPU first. Not for `collect` and `pack` above: the autogroup is the caller's whole session
+# (a test suite that runs `collect` would lower itself). Never SIGSTOP the Ray workers: after a pause of minutes
+# the raylet's keepalive watchdog kills them (seen in session 7: "RPC error: keepalive watchdog timeout").
+renice -n 19 $$ >/dev/null
+# with autogroup scheduling (the default here) nice only orders processes within one session: lower the
+# session's group too, so the runs yield to a test suite started from another shell
+echo 19 > /proc/self/autogroup 2>/dev/null || true
 # a fresh checkout: rebuild each unfinished run from its capsule (replays its actions; keeps local checkpoints)
 [ -d "$CAPSULES" ] && moma-capsule unpack "$CAPSULES" "$RUNS"
 
