@@ -3,6 +3,7 @@ and batches moved there, CPU copies for evaluation) run on the CPU, where it mus
 bit; and the choice refused with one line when the device is not there."""
 import functools
 import json
+import os
 
 import numpy as np
 import torch
@@ -71,3 +72,26 @@ def test_a_device_that_is_not_there_is_refused_with_one_line(tmp_path):
     else:
         assert cuda.returncode == 2 and "torch sees no CUDA device" in cuda.stderr
         assert len(cuda.stderr.strip().splitlines()) == 1 and not (tmp_path / "cuda").exists()
+
+
+def test_bfloat16_without_bf16_hardware_warns_and_float32_does_not(tmp_path, monkeypatch):
+    """bf16 on a CPU without AMX-BF16 / AVX512-BF16 is emulated (~100x slower, bench/update.py): said once, up
+    front, so a 500k-step run is not started blind (the paper study's machines differ by session)."""
+    import warnings
+
+    import pytest
+    cfg = lambda name: RunConfig(task="HalfCheetah-2x3", steps=10, out=str(tmp_path / name), device="cpu")
+    monkeypatch.setattr(devices, "native_bfloat16", lambda device: False)
+    with pytest.warns(UserWarning, match="bfloat16 on a cpu without bf16 hardware"):
+        Trainer(cfg("bf16"), make_config("moma-td3", update_precision="bfloat16"), progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Trainer(cfg("fp32"), make_config("moma-td3"), progress=False)
+    monkeypatch.setattr(devices, "native_bfloat16", lambda device: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Trainer(cfg("bf16-native"), make_config("moma-td3", update_precision="bfloat16"), progress=False)
+    flags = open("/proc/cpuinfo").read().split() if os.path.exists("/proc/cpuinfo") else None
+    monkeypatch.undo()
+    if flags is not None:  # this machine's answer is its CPU flags
+        assert devices.native_bfloat16(torch.device("cpu")) == bool({"amx_bf16", "avx512_bf16"} & set(flags))

@@ -50,8 +50,9 @@ common=(--tasks HalfCheetah-2x3 --steps 500000 --cpus "${CPUS:-2}" --threads 1 -
 moma-sweep "${common[@]}" --algos moma-td3,moma-ddpg,ind-td3,outer-td3 --grid-size 5 --seeds 3; collect
 # 2. MOMA-TD3 with the defaults: seeds 3-4
 moma-sweep "${common[@]}" --algos moma-td3 --seeds 5; collect
-# 3. MOMA-TD3 with the shipped configuration, seeds 0-4 (bf16 update, as shipped; before it starts, set it to the
-#    configuration results/bundle-study/STATUS.md settles on)
+# 3. MOMA-TD3 with the shipped configuration's options, seeds 0-4, in fp32 (the shipped run was bf16 on an AMX
+#    machine; sessions get AMX and AVX2-only machines, where bf16 is emulated at ~1/100 of fp32's speed:
+#    docs/performance.md), so every seed runs the same update wherever its session lands
 moma-sweep "${common[@]}" --algos moma-td3 --name moma-td3-shipped --seeds 5 --preference-relabel 0.5 \
-  --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --update-precision bfloat16
+  --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy
 collect

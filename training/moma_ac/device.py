@@ -39,3 +39,17 @@ def cpu_capability() -> str:
     """The instruction set torch's CPU kernels use here (e.g. AVX2, AVX512): results are bit-stable per thread count
     on one capability, not across them (float rounding differs, and chaotic episodes then diverge)."""
     return torch.backends.cpu.get_cpu_capability()
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether bf16 matmuls run in hardware here: CUDA's own answer; on the CPU the AMX-BF16 or AVX512-BF16 flags.
+    Without them torch emulates bf16 (measured on an AVX2 EPYC, `python bench/update.py`: the bf16 update at 0.4/s
+    against fp32's 50/s)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = set(f.read().split())
+    except OSError:  # not Linux: unknown, assume it is
+        return True
+    return bool(flags & {"amx_bf16", "avx512_bf16"})

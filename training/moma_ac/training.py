@@ -9,6 +9,7 @@ import dataclasses
 import io
 import json
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -126,6 +127,9 @@ class Trainer:
         self.env = testbed.make(run.task, max_episode_steps=run.max_episode_steps)
         self.spec = self.env.spec
         self.algo_config = algo_config or make_config(run.algo)
+        if self.algo_config.update_precision == "bfloat16" and not devices.native_bfloat16(self.device):
+            warnings.warn(f"--update-precision bfloat16 on a {self.device.type} without bf16 hardware (no AMX-BF16 / "
+                          "AVX512-BF16): torch emulates it, ~100x slower than float32 (bench/update.py)", stacklevel=2)
         self.rng, self.tgen = seed_everything(run.seed, self.device)
         learner_spec = self.spec if self.fixed_omega is None else dataclasses.replace(self.spec, objectives=("utility",))
         self.algo = make_algo(run.algo, learner_spec, self.algo_config, generator=self.tgen, device=self.device)
