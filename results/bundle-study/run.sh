@@ -15,6 +15,9 @@ declare -A RUNS=(
   [hop31-env2-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --target-omegas 2"
   [hc23-env2-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy --target-omegas 2 --eval-every-episodes 100"
   [hop31-g0.999-s0]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --gamma 0.999"
+  # a second Hopper teacher, the shipped options at another seed (the last --seed wins): distilling the first alone
+  # is bounded at consistency 0.939 by hops that fall at omega_forward 0.1-0.35 (STATUS.md, session 18)
+  [hop31-s1]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --seed 1"
   # HalfCheetah loses at omega_0 >= 0.85, where Dirichlet(2, 4) hardly trains: keep the episodes' prior (the HV's
   # source) and relabel from the whole simplex (fp32: this machine has no AMX; the shipped run was bf16)
   [hc23-relabel-uniform-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --relabel-prior uniform --objective-norm reward-std --actor-partner-actions policy --eval-every-episodes 100"
