@@ -246,11 +246,6 @@ class Trainer:
             while st["step"] < run.steps:
                 ret = self.run_episode()
                 st["wall_s"] = wall0 + time.perf_counter() - t0
-                if time.perf_counter() - last_progress >= PROGRESS_EVERY_S or st["step"] >= run.steps:
-                    # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
-                    atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
-                                                                 "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
-                    last_progress = time.perf_counter()
                 bar.update(st["step"] - last_step)
                 last_step = st["step"]
                 post = {"ret": np.array2string(ret, precision=0, separator=","),
@@ -261,6 +256,11 @@ class Trainer:
                 if self.tracker:
                     self.tracker.speed(st["step"], st["step"] / max(st["wall_s"], 1e-9))
                 done = st["step"] >= run.steps
+                if done or time.perf_counter() - last_progress >= PROGRESS_EVERY_S:
+                    # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
+                    atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
+                                                                 "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
+                    last_progress = time.perf_counter()
                 if st["episode"] % run.eval_every_episodes == 0 or done:
                     self.evaluate()
                     self.save_checkpoint()
