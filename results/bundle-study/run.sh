@@ -18,6 +18,9 @@ declare -A RUNS=(
   # a second Hopper teacher, the shipped options at another seed (the last --seed wins): distilling the first alone
   # is bounded at consistency 0.939 by hops that fall at omega_forward 0.1-0.35 (STATUS.md, session 18)
   [hop31-s1]="--task Hopper-3x1 --preference-relabel 0.5 --objective-norm reward-std --seed 1"
+  # a third Walker2d teacher: its two (seed 0, K = 1 and K = 2) bound GPI at 0.938, both falling at the fast gaits
+  # most omegas want (STATUS.md, session 18); another seed of the shipped options is the cheapest new gait
+  [w23-s1]="--task Walker2d-2x3 --preference-relabel 0.5 --objective-norm reward-std --seed 1"
   # HalfCheetah loses at omega_0 >= 0.85, where Dirichlet(2, 4) hardly trains: keep the episodes' prior (the HV's
   # source) and relabel from the whole simplex (fp32: this machine has no AMX; the shipped run was bf16)
   [hc23-relabel-uniform-s0]="--task HalfCheetah-2x3 --preference-relabel 0.5 --preference-alpha 2 4 --relabel-prior uniform --objective-norm reward-std --actor-partner-actions policy --eval-every-episodes 100"
