@@ -61,10 +61,10 @@ def test_onnx_matches_the_numpy_step(task, tmp_path):
         # Recorded observations: the ONNX file gives the node's numpy step to 1e-5 (measured <= 7e-6). Random ones
         # (off the training distribution) and ones beyond the clip make larger pre-activations on the trained
         # 256x256 nets, where float32 round-off between any two GEMMs reaches ~2e-5 (numpy's step and torch's own
-        # module differ that much): there the file must be as accurate as a float32 evaluation, against a float64
-        # pass: within 10x the worse of two float32 evaluations (numpy's step, torch's module). The max over a batch
-        # varies by GEMM order: Hopper's agent 2 beyond the clip, numpy 1.2e-5, torch 1.9e-5, onnxruntime 5.3e-5
-        # (its Tanh alone is exact to 2e-7: the rest is its GEMMs' round-off); a broken graph is off by ~0.1.
+        # module differ that much): there the file's error against a float64 pass must stay within 10x the worse of
+        # two float32 evaluations' (numpy's step, torch's module), as a batch's max varies with GEMM order (Hopper's
+        # agent 2 beyond the clip: numpy 1.2e-5, torch 1.9e-5, onnxruntime 5.3e-5, its Tanh alone exact to 2e-7);
+        # a broken graph is off by ~0.1.
         trunk64, head64 = copy.deepcopy(agent.trunk).double(), copy.deepcopy(agent.head).double()
         for obs, kind in ((recorded[:, i, :n], "recorded"), (random_obs, "random"), (beyond, "beyond the clip")):
             w = rng.dirichlet(np.ones(d), size=len(obs)).astype(np.float32)
