@@ -3,7 +3,7 @@ omega (the map moma-distill teaches, same settings), evaluated with moma-eval's 
 the distilled bundle is imitation error; the gap between this and eu_cs is the map's (candidates chosen on other
 start states, gaits that fall on some).
 
-    python scripts/gpi_bound.py BUNDLE [MORE_BUNDLES ...] [--tolerance 0.02] [--candidate-episodes 5]
+    python scripts/gpi_bound.py BUNDLE [MORE_BUNDLES ...] [--tolerance 0.02] [--tolerance-abs 0] [--candidate-episodes 5]
 
 With more bundles (moma-distill's several teachers), each row is played by the teacher its target belongs to.
 """
@@ -26,13 +26,15 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="gpi_bound", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bundle", nargs="+")
     p.add_argument("--tolerance", type=float, default=DistillConfig.tolerance)
+    p.add_argument("--tolerance-abs", type=float, default=DistillConfig.tolerance_abs)
     p.add_argument("--candidates", type=int, default=DistillConfig.candidates)
     p.add_argument("--candidate-episodes", type=int, default=DistillConfig.candidate_episodes)
     p.add_argument("--max-episode-steps", type=int, default=1000)
     args = p.parse_args(argv)
     try:
-        cfg = DistillConfig(tolerance=args.tolerance, candidates=args.candidates,
-                            candidate_episodes=args.candidate_episodes, max_episode_steps=args.max_episode_steps)
+        cfg = DistillConfig(tolerance=args.tolerance, tolerance_abs=args.tolerance_abs,
+                            candidates=args.candidates, candidate_episodes=args.candidate_episodes,
+                            max_episode_steps=args.max_episode_steps)
         cfg.check()
         teams = [bundle.load_team(b) for b in args.bundle]
     except MomaError as e:

@@ -36,14 +36,27 @@ def test_an_omega_within_tolerance_keeps_its_own_conditioning():
     assert not kept[0] and np.allclose(target[0], [1, 0])
 
 
+def test_an_absolute_tolerance_keeps_own_behaviour_where_a_share_of_the_best_is_too_little():
+    # at (0.5, 0.5) the fallen (1, 1) is worth 1 against the best 5: 0.15 * 5 = 0.75 is not enough, 0.75 + 3.5 is
+    w = np.array([[0.5, 0.5]])
+    _, _, kept = TargetMap(WEIGHTS, VALUES, 0.15, tolerance_abs=3.0)(w)  # accepts >= 1.25
+    assert not kept[0]
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.15, tolerance_abs=3.5)(w)  # accepts >= 0.75
+    assert kept[0] and np.array_equal(target[0], w[0].astype(np.float32))
+    target, _, kept = TargetMap(WEIGHTS, VALUES, 0.0, tolerance_abs=4.0)(w)  # the absolute part alone: >= 1
+    assert kept[0]
+    with pytest.raises(MomaError, match="tolerance_abs is utility units >= 0"):
+        DistillConfig(tolerance_abs=-1.0).check()
+
+
 def test_every_target_is_acceptable_under_its_omega():
     rng = np.random.default_rng(0)
     w = rng.dirichlet(np.ones(2), 500)
-    for tol in (0.0, 0.05, 0.3):
-        target, _, kept = TargetMap(WEIGHTS, VALUES, tol)(w)
+    for tol, tol_abs in ((0.0, 0.0), (0.05, 0.0), (0.3, 0.0), (0.0, 2.0), (0.05, 1.0)):
+        target, _, kept = TargetMap(WEIGHTS, VALUES, tol, tolerance_abs=tol_abs)(w)
         row = np.argmin(((target[:, None] - WEIGHTS[None]) ** 2).sum(-1), axis=1)  # the candidate taught (or nearest)
         utility, best = (w * VALUES[row]).sum(1), (w @ VALUES.T).max(1)
-        assert np.all(utility >= best - tol * np.abs(best) - 1e-9)
+        assert np.all(utility >= best - tol * np.abs(best) - tol_abs - 1e-9)
         assert np.array_equal(kept, np.all(target == w.astype(np.float32), axis=1))
 
 
@@ -138,11 +151,12 @@ def test_moma_distill_writes_an_evaluated_bundle_with_its_card(actor_and_bundle,
     out = tmp_path / "distilled"
     tiny = ["--candidates", "4", "--candidate-episodes", "1", "--iterations", "2", "--episodes", "3",
             "--max-episode-steps", "15", "--no-progress"]
-    r = run_cli("moma-distill", path, "--out", out, "--tolerance", "0.05", *tiny)
+    r = run_cli("moma-distill", path, "--out", out, "--tolerance", "0.05", "--tolerance-abs", "1.5", *tiny)
     assert r.returncode == 0, r.stderr
     assert "teacher:   eum=" in r.stdout and "distilled: eum=" in r.stdout
     m = bundle.read_manifest(out)
     assert m["training"]["config"]["distillation"]["tolerance"] == 0.05
+    assert m["training"]["config"]["distillation"]["tolerance_abs"] == 1.5
     assert m["metrics"]["eval_max_episode_steps"] == 15 and len(bundle.load_team(out)) == 2
     recorded = json.loads((out / "metrics.json").read_text())
     assert len(recorded["utility_returns"]) == 50 and recorded["eum"] == m["metrics"]["eum"]

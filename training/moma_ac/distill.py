@@ -9,7 +9,8 @@ maps (o_i, w) -> a_i alone, decentralised, with nothing added to deployment.
 1. Candidates: the teacher conditioned on C equally spaced omegas, its mean vector return V_c from start states
    that are not the evaluation's (CANDIDATE_SEED, not evaluation.EVAL_SEED).
 2. Target omega of any w (TargetMap): the teacher's own behaviour at w is estimated by the nearest candidate's
-   V. Within `tolerance` (a share of |best utility|) of the best candidate under w it is kept (target w itself);
+   V. Within `tolerance` * |best utility| + `tolerance_abs` of the best candidate under w (numpy.isclose's rtol and
+   atol) it is kept (target w itself);
    otherwise w is taught the acceptable candidate whose V is nearest the one it had (the smallest change that
    makes w's utility acceptable, so the front keeps as many distinct behaviours as the tolerance allows).
 3. DAgger (Ross et al. 2011): omegas drawn on the simplex, episodes played by the teacher at the target omegas
@@ -41,7 +42,11 @@ ROLLOUT_SEED = 30_000  # DAgger episode k of round r starts from reset(ROLLOUT_S
 @dataclass
 class DistillConfig:
     tolerance: float = 0.02
-    """an omega keeps its own behaviour when its utility is within this share of |best candidate utility|"""
+    """an omega keeps its own behaviour when its utility is within this share of |best candidate utility| (plus
+    tolerance_abs)"""
+    tolerance_abs: float = 0.0
+    """utility units also allowed: a share of |best| is ~0 where utilities are ~0 (HalfCheetah's slow, efficient
+    gaits at omega_forward 0.1-0.2, off the convex hull, are the front's hypervolume at almost no utility)"""
     candidates: int = 100
     """equally spaced omegas the teacher is evaluated at (the candidate behaviours)"""
     candidate_episodes: int = 5
@@ -65,6 +70,8 @@ class DistillConfig:
     def check(self) -> None:
         if not 0 <= self.tolerance < 1:
             raise MomaError(f"tolerance is a share in [0, 1), got {self.tolerance}")
+        if not self.tolerance_abs >= 0:
+            raise MomaError(f"tolerance_abs is utility units >= 0, got {self.tolerance_abs}")
         if self.omega_relabel < 0:
             raise MomaError(f"omega_relabel must be >= 0, got {self.omega_relabel}")
         for name in ("candidates", "candidate_episodes", "iterations", "episodes", "epochs", "batch_size",
@@ -83,6 +90,7 @@ class TargetMap:
     values: np.ndarray  # [C, d] the teacher's mean return at each
     tolerance: float
     sources: np.ndarray | None = None  # [C] which teacher each candidate is (None: all the first)
+    tolerance_abs: float = 0.0
 
     def __post_init__(self):
         if self.sources is None:
@@ -94,7 +102,7 @@ class TargetMap:
         w = np.atleast_2d(np.asarray(w, dtype=np.float64))
         utility = w @ self.values.T  # [B, C]
         best = utility.max(axis=1, keepdims=True)
-        acceptable = utility >= best - self.tolerance * np.abs(best)
+        acceptable = utility >= best - (self.tolerance * np.abs(best) + self.tolerance_abs)
         first = np.flatnonzero(self.sources == 0)  # own behaviour: the first teacher's nearest candidate
         own = first[np.argmin(((w[:, None] - self.weights[first][None]) ** 2).sum(-1), axis=1)]
         kept = acceptable[np.arange(len(w)), own]
@@ -128,8 +136,9 @@ def candidate_map(teachers: list[MultiHeadActor], task_id: str, cfg: DistillConf
 
     sets = [evaluate(actor_policy(t), task_id, cfg.candidates, cfg.candidate_episodes, seed=CANDIDATE_SEED,
                      pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0) for t in teachers]
+    sources = np.repeat(np.arange(len(sets)), [len(cs.weights) for cs in sets])
     return TargetMap(np.concatenate([cs.weights for cs in sets]), np.concatenate([cs.returns for cs in sets]),
-                     cfg.tolerance, np.repeat(np.arange(len(sets)), [len(cs.weights) for cs in sets]))
+                     cfg.tolerance, sources, cfg.tolerance_abs)
 
 
 def by_source(fns: list, source: np.ndarray, *arrays: np.ndarray) -> np.ndarray:
