@@ -10,6 +10,7 @@ With more bundles (moma-distill's several teachers), each row is played by the t
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 
@@ -17,6 +18,7 @@ def main(argv=None) -> int:
     import torch
 
     from moma_ac import bundle
+    from moma_ac.cli.common import add_dataclass_flags
     from moma_ac.distill import DistillConfig, actor_from_team, by_source, candidate_map
     from moma_ac.errors import MomaError
     from moma_ac.evaluation import EVAL_SEED, EnvPool, evaluate
@@ -25,16 +27,13 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(prog="gpi_bound", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bundle", nargs="+")
-    p.add_argument("--tolerance", type=float, default=DistillConfig.tolerance)
-    p.add_argument("--tolerance-abs", type=float, default=DistillConfig.tolerance_abs)
-    p.add_argument("--candidates", type=int, default=DistillConfig.candidates)
-    p.add_argument("--candidate-episodes", type=int, default=DistillConfig.candidate_episodes)
-    p.add_argument("--max-episode-steps", type=int, default=1000)
+    # moma-distill's own flags for the settings the target map depends on (its defaults, its help)
+    map_settings = ("tolerance", "tolerance_abs", "candidates", "candidate_episodes", "max_episode_steps")
+    add_dataclass_flags(p, DistillConfig, skip=[f.name for f in dataclasses.fields(DistillConfig)
+                                                if f.name not in map_settings])
     args = p.parse_args(argv)
     try:
-        cfg = DistillConfig(tolerance=args.tolerance, tolerance_abs=args.tolerance_abs,
-                            candidates=args.candidates, candidate_episodes=args.candidate_episodes,
-                            max_episode_steps=args.max_episode_steps)
+        cfg = DistillConfig(**{name: getattr(args, name) for name in map_settings})
         cfg.check()
         teams = [bundle.load_team(b) for b in args.bundle]
     except MomaError as e:

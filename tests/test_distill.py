@@ -224,3 +224,5 @@ def test_gpi_bound_script_scores_the_teacher_and_the_teacher_at_the_targets(acto
     assert shares.startswith(f"the 50 EUM omegas' targets by teacher: {path}: 50 (")  # one teacher plays them all
     bad = subprocess.run([*script, str(path), "--tolerance", "2"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "gpi_bound: error: tolerance is a share" in bad.stderr
+    bad = subprocess.run([*script, str(path), "--tolerance-abs", "-1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "gpi_bound: error: tolerance_abs is utility units >= 0" in bad.stderr
