@@ -189,11 +189,18 @@ def test_reset_and_pause_services(ros, actor_and_bundle):
     pause = lambda data: lis.call(SetBool, "/moma/sim/pause", SetBool.Request(data=data)).message
     assert pause(True) == "paused"
     lis.wait_for(lambda: lis.diag.get("sim", {}).get("paused") == "True", 10, "paused in /diagnostics")
-    steps, n = lis.diag["sim"]["steps"], len(lis.actions[0])
-    seen = len(lis.episodes)
+    steps = lis.diag["sim"]["steps"]
+    # Lockstep runs as fast as the agents answer and this listener can lag it by hundreds of actions (CI saw
+    # 52 arrive during the wait below): catch up to the paused step's own answer (its observation went out
+    # before the pause, agents answer it once) before counting, then nothing may come after it.
+    from moma_ac import testbed
+    paused_stamp = int(round(int(steps) * testbed.task_spec(TASK).control_dt * 1e9))
+    lis.wait_for(lambda: any(a[0] == paused_stamp for a in list(lis.actions[0])), 20, "the paused step's answer")
+    n, seen = len(lis.actions[0]), len(lis.episodes)
     lis.diag.pop("sim")  # wait for a fresh diagnostics message taken while paused
     lis.wait_for(lambda: "sim" in lis.diag, 10, "diagnostics while paused")
     assert lis.diag["sim"]["steps"] == steps and len(lis.actions[0]) == n and len(lis.episodes) == seen
+    assert max(a[0] for a in lis.actions[0]) == paused_stamp
     assert pause(False) == "running"
     lis.wait_for(lambda: len(lis.actions[0]) > n + 20, 20, "stepping again after resume")
 
