@@ -1,5 +1,6 @@
 """The bundles shipped in bundles/: moma-eval reproduces the metrics recorded next to them, and the
-deployed ROS stack shows the speed/energy trade-off when omega changes."""
+deployed ROS stack gives each one's offline returns and shows the speed/energy trade-off when omega
+changes."""
 import json
 import subprocess
 
@@ -83,6 +84,32 @@ def test_ros_stack_on_shipped_bundle_moves_the_trade_off(tmp_path):
     finally:
         lis.close()
         procs.close()
+
+
+@pytest.mark.parametrize("bundle", SHIPPED, ids=lambda b: b.name)
+def test_ros_stack_on_each_shipped_bundle_returns_the_offline_evaluations_returns(tmp_path, bundle):
+    """Every shipped bundle, not only a fixture's: the sim and one policy node per agent (its agent count,
+    its task) in lockstep give the offline per-message evaluation's returns, at an omega inside the simplex."""
+    from conftest import offline_returns
+    manifest = json.loads((bundle / "manifest.json").read_text())
+    task, n_agents, d = manifest["task_id"], len(manifest["agents"]), manifest["omega_dim"]
+    omega, seed, steps = [1.0 / d] * d, 3, 300
+    dom = fresh_domain_id()
+    procs, lis = Processes(dom, tmp_path), Listener(dom, n_agents=n_agents)
+    try:
+        sim = procs.start("sim", sim_cmd(task=task, episodes=1, max_episode_steps=steps, seed=seed, preference=omega))
+        lis.wait_for(lambda: lis.node.count_publishers("/moma/episode") >= 1, 30, "the sim's episode topic")
+        for i in range(n_agents):
+            procs.start(f"agent_{i}", policy_cmd(bundle, i, initial_preference=omega))
+        lis.wait_for(lambda: len(lis.episodes) == 1, 120, "one episode")
+        assert sim.wait(timeout=30) == 0
+        episode = lis.episodes[0]
+        assert episode["deadline_misses"] == [0] * n_agents and episode["task"] == task
+    finally:
+        lis.close()
+        procs.close()
+    np.testing.assert_allclose([episode["return"]], offline_returns(bundle, omega, [seed], steps, task=task),
+                               rtol=0, atol=1e-9)
 
 
 def test_episodes_per_omega_script_reports_each_omegas_episode_lengths(tmp_path):
