@@ -8,7 +8,8 @@ import torch
 
 from conftest import run_cli
 from moma_ac import bundle
-from moma_ac.distill import DistillConfig, TargetMap, actor_from_team, by_source, distill, play, play_by_source
+from moma_ac.distill import (DistillConfig, TargetMap, actor_fn, actor_from_team, by_source, distill, play,
+                             play_by_source)
 from moma_ac.errors import MomaError
 from moma_ac.evaluation import EnvPool
 
@@ -207,6 +208,31 @@ def test_omega_relabel_adds_labelled_omegas_per_visited_state(actor_and_bundle, 
     assert dense[0]["mean_utility"] == plain[0]["mean_utility"]
     with pytest.raises(MomaError, match="omega_relabel must be >= 0"):
         DistillConfig(omega_relabel=-1).check()
+
+
+def test_play_noise_perturbs_the_played_actions_only(actor_and_bundle, cheetah_spec):
+    """DART: the played actions get N(0, std) noise from the given generator, so episodes from the same starts
+    leave the noiseless ones after their first step; the candidates (the target map) are measured noiselessly."""
+    actor, _ = actor_and_bundle
+    s = cheetah_spec
+    obs = np.random.default_rng(0).standard_normal((6, s.n_agents, s.obs_dim)).astype(np.float32)
+    w = np.full((6, 2), 0.5, dtype=np.float32)
+    clean = actor_fn(actor)(obs, w)
+    noisy = actor_fn(actor, (0.1, np.random.default_rng(3)))(obs, w)
+    np.testing.assert_allclose(noisy - clean, np.random.default_rng(3).normal(0.0, 0.1, clean.shape), rtol=0, atol=1e-6)
+    seeds, play_w = [5, 6], np.array([[1, 0], [0.3, 0.7]], dtype=np.float32)
+    plain_obs, plain_episode, _ = play(actor, EnvPool(s.task_id, 12).take(2), play_w, seeds)
+    noisy_obs, noisy_episode, _ = play(actor, EnvPool(s.task_id, 12).take(2), play_w, seeds, (0.1, np.random.default_rng(3)))
+    assert np.array_equal(plain_episode, noisy_episode)  # HalfCheetah cannot fall: the same 12 steps each
+    assert np.array_equal(plain_obs[:2], noisy_obs[:2]) and not np.allclose(plain_obs[2:], noisy_obs[2:])
+    base = dict(candidates=3, candidate_episodes=1, iterations=2, episodes=2, epochs=1, max_episode_steps=10)
+    _, plain_targets, plain = distill(actor, s.task_id, DistillConfig(**base), progress=False)
+    _, noisy_targets, noisy_log = distill(actor, s.task_id, DistillConfig(**base, play_noise=0.2), progress=False)
+    assert np.array_equal(plain_targets.values, noisy_targets.values)
+    assert [r["samples"] for r in noisy_log] == [r["samples"] for r in plain] == [20, 40]
+    assert all(a["mean_utility"] != b["mean_utility"] for a, b in zip(noisy_log, plain))
+    with pytest.raises(MomaError, match="play_noise is an action std >= 0"):
+        DistillConfig(play_noise=-0.1).check()
 
 
 def test_gpi_bound_script_scores_the_teacher_and_the_teacher_at_the_targets(actor_and_bundle, tmp_path):

@@ -15,7 +15,8 @@ maps (o_i, w) -> a_i alone, decentralised, with nothing added to deployment.
    makes w's utility acceptable, so the front keeps as many distinct behaviours as the tolerance allows).
 3. DAgger (Ross et al. 2011): omegas drawn on the simplex, episodes played by the teacher at the target omegas
    (round 0) then by the student, every visited (o, w) labelled with teacher(o, target(w)); the student, a copy
-   of the teacher, regresses on the aggregated set (MSE on the actions).
+   of the teacher, regresses on the aggregated set (MSE on the actions). With `play_noise` every round plays
+   with Gaussian action noise (DART, Laskey et al. 2017), the labels stay noiseless.
 
 Several teachers (other runs of the same task): GPI over the union of their policies. Every teacher's candidates
 compete in step 2; a target is then (teacher, omega), and the label teacher_k(o, target omega). "Own behaviour"
@@ -62,6 +63,10 @@ class DistillConfig:
     """share of a round's omegas drawn at the simplex's vertices (single-objective omegas; a Dirichlet misses them)"""
     epochs: int = 4
     """passes over the aggregated data after each round"""
+    play_noise: float = 0.0
+    """std of Gaussian noise on the played actions, every round (DART, Laskey et al. 2017): the data then covers
+    the states a small imitation error drifts into, labelled with how the teacher recovers from them (Walker2d's
+    student, at MSE ~0.008, still falls where its teacher walks). 0: noiseless play"""
     batch_size: int = 256
     learning_rate: float = 1e-4
     max_episode_steps: int = 1000
@@ -78,6 +83,8 @@ class DistillConfig:
                      "max_episode_steps"):
             if getattr(self, name) < 1:
                 raise MomaError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not self.play_noise >= 0:
+            raise MomaError(f"play_noise is an action std >= 0, got {self.play_noise}")
         if not 0 <= self.vertex_share <= 1 or not self.learning_rate > 0:
             raise MomaError("vertex_share is a share in [0, 1] and learning_rate must be > 0")
 
@@ -154,11 +161,13 @@ def by_source(fns: list, source: np.ndarray, *arrays: np.ndarray) -> np.ndarray:
     return out
 
 
-def actor_fn(actor: MultiHeadActor):
-    """numpy (obs [B, n, o], w [B, d]) -> actions [B, n, a] of the whole actor (the labels' and play's forward)."""
+def actor_fn(actor: MultiHeadActor, noise: tuple[float, np.random.Generator] | None = None):
+    """numpy (obs [B, n, o], w [B, d]) -> actions [B, n, a] of the whole actor (the labels' and play's forward);
+    noise (std, generator): Gaussian noise added (the env clips to [-1, 1])."""
     @torch.no_grad()
     def act(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
-        return actor(torch.from_numpy(obs), torch.from_numpy(w)).numpy()
+        a = actor(torch.from_numpy(obs), torch.from_numpy(w)).numpy()
+        return a if noise is None else a + noise[1].normal(0.0, noise[0], a.shape).astype(np.float32)
     return act
 
 
@@ -169,27 +178,29 @@ def draw_omegas(rng: np.random.Generator, n: int, d: int, vertex_share: float) -
     return w.astype(np.float32)
 
 
-def play(actor: MultiHeadActor, envs: list, play_w: np.ndarray, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Episodes of `actor` conditioned on play_w [B, d]: (visited observations [T, n, o], episode index of each
-    [T], returns [B, d])."""
+def play(actor: MultiHeadActor, envs: list, play_w: np.ndarray, seeds: list[int],
+         noise: tuple[float, np.random.Generator] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Episodes of `actor` conditioned on play_w [B, d], with actor_fn's noise: (visited observations [T, n, o],
+    episode index of each [T], returns [B, d])."""
     visited, which = [], []
 
     def record(obs: np.ndarray, live: np.ndarray) -> None:
         visited.append(obs)
         which.append(live)
 
-    returns = run_episodes(actor_fn(actor), envs, play_w, seeds, visit=record)
+    returns = run_episodes(actor_fn(actor, noise), envs, play_w, seeds, visit=record)
     return np.concatenate(visited), np.concatenate(which), returns
 
 
 def play_by_source(actors: list[MultiHeadActor], source: np.ndarray, envs: list, play_w: np.ndarray,
-                   seeds: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   seeds: list[int], noise=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """play() with episode b played by actors[source[b]]."""
     visited, which, returns = [], [], np.zeros((len(envs), play_w.shape[1]))
     for k, actor in enumerate(actors):
         mine = np.flatnonzero(source == k)
         if len(mine):
-            obs, episode, returns[mine] = play(actor, [envs[b] for b in mine], play_w[mine], [seeds[b] for b in mine])
+            obs, episode, returns[mine] = play(actor, [envs[b] for b in mine], play_w[mine],
+                                               [seeds[b] for b in mine], noise)
             visited.append(obs)
             which.append(mine[episode])
     return np.concatenate(visited), np.concatenate(which), returns
@@ -204,6 +215,8 @@ def distill(teachers: MultiHeadActor | list[MultiHeadActor], task_id: str, cfg: 
     teachers = [teachers] if isinstance(teachers, MultiHeadActor) else list(teachers)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
+    # its own stream: noiseless settings draw exactly what they drew before play_noise existed
+    noise = (cfg.play_noise, np.random.default_rng([cfg.seed, 1])) if cfg.play_noise > 0 else None
     d = teachers[0].n_objectives
     pool = EnvPool(task_id, cfg.max_episode_steps)
     targets = candidate_map(teachers, task_id, cfg, pool)
@@ -217,9 +230,9 @@ def distill(teachers: MultiHeadActor | list[MultiHeadActor], task_id: str, cfg: 
         target_w, source, kept = targets(w)
         seeds = [ROLLOUT_SEED + it * 1000 + k for k in range(cfg.episodes)]
         if it == 0:  # the teachers at the targets
-            obs, episode, returns = play_by_source(teachers, source, pool.take(cfg.episodes), target_w, seeds)
+            obs, episode, returns = play_by_source(teachers, source, pool.take(cfg.episodes), target_w, seeds, noise)
         else:
-            obs, episode, returns = play(student.eval(), pool.take(cfg.episodes), w, seeds)
+            obs, episode, returns = play(student.eval(), pool.take(cfg.episodes), w, seeds, noise)
         w, target_w, source = w[episode], target_w[episode], source[episode]
         if cfg.omega_relabel:
             extra = draw_omegas(rng, len(obs) * cfg.omega_relabel, d, cfg.vertex_share)
