@@ -4,6 +4,9 @@ policy falls or stands still, which consistency alone does not say:
 
     python scripts/episodes_per_omega.py bundles/Walker2d-2x3 [--omegas 11] [--seeds 10000 10001]
 
+--omega0 V ... (two objectives) takes those omega_0 values instead (a distillation target's omega, say), and
+--seeds-from S --episodes N the seeds S .. S+N-1 (a fall rate: each line ends with the falls out of N).
+
 With --gammas G ... (two objectives) it also scores every omega's policy at every omega w by w's utility of its
 G-discounted return (what TD3 maximises) and of its plain return (G = 1, what EUM scores), and prints for each w
 the own policy's score against the best policy's, 1 - regret / |best| (own / best where best > 0). Near 1
@@ -44,7 +47,10 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("bundle")
     p.add_argument("--omegas", type=int, default=11)
+    p.add_argument("--omega0", type=float, nargs="+", help="these omega_0 values instead (two objectives)")
     p.add_argument("--seeds", type=int, nargs="+", default=[10000, 10001], help="episode start seeds (reset)")
+    p.add_argument("--seeds-from", type=int, help="with --episodes N: the seeds S .. S+N-1 instead of --seeds")
+    p.add_argument("--episodes", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--gammas", type=float, nargs="+", default=[],
                    help="also score each omega's policy at every omega under these discounts (1 = plain returns)")
@@ -63,11 +69,21 @@ def main() -> None:
     except MomaError as e:
         print(f"episodes_per_omega: error: {e}", file=sys.stderr)
         sys.exit(2)
-    if a.gammas and testbed.task_spec(task).n_objectives != 2:
-        print("episodes_per_omega: error: --gammas needs a two-objective task", file=sys.stderr)
+    for flag, bad in (("--gammas", a.gammas), ("--omega0", a.omega0)):
+        if bad and testbed.task_spec(task).n_objectives != 2:
+            print(f"episodes_per_omega: error: {flag} needs a two-objective task", file=sys.stderr)
+            sys.exit(2)
+    if a.omega0 and not all(0.0 <= v <= 1.0 for v in a.omega0):
+        print(f"episodes_per_omega: error: --omega0 values are in [0, 1], got {a.omega0}", file=sys.stderr)
         sys.exit(2)
+    if (a.seeds_from is None) != (a.episodes < 1):
+        print("episodes_per_omega: error: --seeds-from S and --episodes N (>= 1) go together", file=sys.stderr)
+        sys.exit(2)
+    if a.seeds_from is not None:
+        a.seeds = list(range(a.seeds_from, a.seeds_from + a.episodes))
     print(f"{task}: episode steps (of {a.max_steps}) and mean returns per omega, seeds {a.seeds}")
-    omegas = np.array([[w0, 1.0 - w0] for w0 in np.linspace(1.0, 0.0, a.omegas)])
+    omega0 = a.omega0 if a.omega0 else np.linspace(1.0, 0.0, a.omegas)
+    omegas = np.array([[w0, 1.0 - w0] for w0 in omega0])
     episodes = []  # per omega's policy: one [T, d] reward array per seed
     for omega in omegas:
         runs, omega_batch = [], omega[None].astype(np.float32)
@@ -81,7 +97,9 @@ def main() -> None:
             runs.append(np.asarray(rewards, dtype=np.float64))
         episodes.append(runs)
         returns = np.mean([r.sum(axis=0) for r in runs], axis=0)
-        print(f"  omega_0 {omega[0]:.2f}: steps {[len(r) for r in runs]}, returns {np.round(returns, 1).tolist()}")
+        falls = sum(len(r) < a.max_steps for r in runs)  # the cap truncates; anything shorter terminated
+        print(f"  omega_0 {omega[0]:.{3 if a.omega0 else 2}f}: steps {[len(r) for r in runs]}, returns "
+              f"{np.round(returns, 1).tolist()}, falls {falls}/{len(runs)}")
     if a.gammas:
         print_scores(omegas, episodes, a.gammas)
 

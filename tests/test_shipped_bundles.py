@@ -137,3 +137,58 @@ def test_episodes_per_omega_scores_each_omegas_policy_against_the_best_under_eac
     cheetah = subprocess.run([*script, str(REPO / "bundles" / "HalfCheetah-2x3"), "--omegas", "2", "--max-steps", "5",
                              "--gammas", "1"], capture_output=True, text=True, timeout=120)
     assert cheetah.returncode == 0 and "1 - regret" in cheetah.stdout, cheetah.stderr
+
+
+def test_episodes_per_omega_at_given_omegas_counts_the_falls(tmp_path):
+    script = [str(BIN / "python"), str(REPO / "scripts" / "episodes_per_omega.py")]
+    r = subprocess.run([*script, str(REPO / "bundles" / "Walker2d-2x3"), "--omega0", "0.727", "0.9", "--seeds-from",
+                        "10000", "--episodes", "3", "--max-steps", "300"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "seeds [10000, 10001, 10002]" in r.stdout
+    rows = [line for line in r.stdout.splitlines() if "omega_0" in line]
+    assert [line.split(":")[0].strip() for line in rows] == ["omega_0 0.727", "omega_0 0.900"]
+    for line in rows:  # the falls are the episodes that ended before the cap
+        steps = json.loads(line[line.index("steps ") + 6:line.index("]") + 1])
+        assert len(steps) == 3 and line.endswith(f"falls {sum(s < 300 for s in steps)}/3"), line
+    for bad, message in ((["--omega0", "1.5"], "in [0, 1]"), (["--seeds-from", "5"], "go together")):
+        out = subprocess.run([*script, str(REPO / "bundles" / "Walker2d-2x3"), *bad], capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def _heldout_module():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("heldout_coverage", REPO / "scripts" / "heldout_coverage.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_heldout_coverage_scores_the_recorded_choice_on_other_episodes():
+    from moma_ac.metrics import expected_utility
+    chosen_value = _heldout_module().chosen_value
+    uw = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    # point 1 looked best at (1, 0) on the recorded episodes (a lucky draw); measured again it is not
+    recorded = np.array([[10.0, 0.0], [12.0, 0.0], [0.0, 10.0]])
+    again = np.array([[10.0, 0.0], [4.0, 0.0], [0.0, 10.0]])
+    assert chosen_value(uw, recorded, again) == pytest.approx((4.0 + 2.0 + 10.0) / 3)  # point 1 at (1, 0), (.5, .5)
+    assert expected_utility(again, weights=uw) == pytest.approx((10.0 + 5.0 + 10.0) / 3)
+    rng = np.random.default_rng(0)  # chosen and measured on the same episodes: EU_cs itself
+    returns, weights = rng.normal(size=(20, 2)), rng.dirichlet([1, 1], size=7)
+    assert chosen_value(weights, returns, returns) == pytest.approx(expected_utility(returns, weights=weights))
+
+
+def test_heldout_coverage_script_runs_on_a_bundle_and_refuses_moma_evals_own_starts(tmp_path):
+    script = [str(BIN / "python"), str(REPO / "scripts" / "heldout_coverage.py")]
+    bundle = str(REPO / "bundles" / "HalfCheetah-2x3")
+    r = subprocess.run([*script, bundle, "--episodes", "1", "--max-steps", "5"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    recorded = json.loads((REPO / "bundles" / "HalfCheetah-2x3" / "metrics.json").read_text())
+    assert f"eum {recorded['eum']:.2f}" in r.stdout and "held-out starts: eum" in r.stdout
+    assert "the recorded choice of front points, held-out starts: eu_cs" in r.stdout
+    for bad, message in ((["--seed", "10000"], "moma-eval's own"), (["--episodes", "0"], ">= 1")):
+        out = subprocess.run([*script, bundle, *bad], capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+    missing = subprocess.run([*script, str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2 and "metrics.json is missing" in missing.stderr
