@@ -157,3 +157,20 @@ def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
     bad = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--objective-norm", "nope",
                   "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "objective_norm" in bad.stderr and not (tmp_path / "bad").exists()
+
+
+def test_a_sweep_of_finished_runs_reports_records_rebuilt_without_their_identity(tmp_path, capsys):
+    """The paper study's recovered seed-0 done.json files hold only metrics: the sweep that skips them (run.sh
+    step 1, once every run had finished) must still report, not stop on a KeyError."""
+    from moma_ac.cli.sweep import main
+    from moma_ac.sweep import job_dir
+    out = tmp_path / "sweep"
+    for seed in range(2):
+        run = job_dir(out, "HalfCheetah-2x3", "moma-td3", seed)
+        run.mkdir(parents=True)
+        (run / "done.json").write_text(json.dumps({"step": 100, "eum": 1.5 + seed, "eu_cs": 2.0, "consistency": 0.75,
+                                                   "hv": 3.0, "cardinality": 1, "sparsity": 0.0}))
+    assert main(["--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--seeds", "2", "--steps", "100", "--out",
+                 str(out), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "moma-td3   seed 0: eum=1.50" in printed and "moma-td3   seed 1: eum=2.50" in printed, printed

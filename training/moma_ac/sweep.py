@@ -92,12 +92,18 @@ def steps_done(job: Job) -> int:
     return min(total, job.steps)
 
 
+def identified(job: Job, record: dict) -> dict:
+    """A run's final record with its job's task, algo, method and seed where it lacks them (a done.json rebuilt
+    from a summary table holds only the metrics: results/paper-study/recover_seed0.py)."""
+    return {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, **record}
+
+
 def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:
     """Run `jobs` as Ray tasks; finished runs are read back without Ray work."""
     import ray
     from tqdm import tqdm
 
-    results = {j.out: json.loads((Path(j.out) / "done.json").read_text()) for j in jobs
+    results = {j.out: identified(j, json.loads((Path(j.out) / "done.json").read_text())) for j in jobs
                if (Path(j.out) / "done.json").is_file()}
     todo = [j for j in jobs if j.out not in results]
     if todo:
@@ -116,7 +122,7 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
                 ready, _ = ray.wait(list(futures), num_returns=1, timeout=10.0)
                 for f in ready:
                     j = futures.pop(f)
-                    results[j.out] = ray.get(f)
+                    results[j.out] = identified(j, ray.get(f))
                     last = f"; last: {j.task} {j.method or j.algo} seed {j.seed} eum {results[j.out]['eum']:.0f}"
                 if progress:
                     bar.n = sum(steps_done(j) for j in jobs)
