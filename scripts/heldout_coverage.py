@@ -67,8 +67,8 @@ def main() -> None:
                   max_episode_steps=a.max_steps, n_utility_weights=len(uw))
     # evaluate() takes the same equally spaced omegas moma-eval recorded: the rows line up
     assert cs.returns.shape == returns.shape and np.allclose(cs.utility_weights, uw), "omegas differ from the record"
-    eum = metrics.eum(cs.utility_weights, cs.utility_returns)
-    eu_cs = metrics.expected_utility(cs.returns, weights=uw)
+    held_out = cs.metrics()  # moma-eval's own figures, on the held-out starts
+    eum, eu_cs = held_out["eum"], held_out["eu_cs"]
     honest = chosen_value(uw, returns, cs.returns)
     print(f"{task} {a.bundle}: {len(returns)} + {len(uw)} omegas x {a.episodes} episodes from reset({a.seed} + e)")
     print(f"  recorded (moma-eval's starts): eum {recorded['eum']:.2f}  eu_cs {recorded['eu_cs']:.2f}  "
