@@ -7,6 +7,10 @@ policy falls or stands still, which consistency alone does not say:
 --omega0 V ... (two objectives) takes those omega_0 values instead (a distillation target's omega, say), and
 --seeds-from S --episodes N the seeds S .. S+N-1 (a fall rate: each line ends with the falls out of N).
 
+--batched plays every episode of every omega stepped together, as moma-eval and moma-distill do (the same returns
+as evaluation.evaluate for those seeds); by default each episode is played alone, as a policy node does. Where a
+gait is chaotic the two differ: the batch's float round-off alone decides some falls (Walker2d's walking gaits).
+
 With --gammas G ... (two objectives) it also scores every omega's policy at every omega w by w's utility of its
 G-discounted return (what TD3 maximises) and of its plain return (G = 1, what EUM scores), and prints for each w
 the own policy's score against the best policy's, 1 - regret / |best| (own / best where best > 0). Near 1
@@ -43,6 +47,35 @@ def print_scores(omegas: np.ndarray, episodes: list[list[np.ndarray]], gammas: l
         print(f"  {w[0]:.2f}     " + "  ".join(f"{c:12s}" for c in cells))
 
 
+def alone(policy, task: str, omega: np.ndarray, seed: int, max_steps: int) -> np.ndarray:
+    """One episode played by itself (batch of one, as a policy node acts): its [T, d] rewards."""
+    from moma_ac import testbed
+
+    env = testbed.make(task, max_episode_steps=max_steps)
+    obs, done, rewards = env.reset_arrays(seed=seed).astype(np.float32), False, []
+    while not done:
+        obs, r, term, trunc = env.step_arrays(policy(obs[None], omega[None].astype(np.float32))[0])
+        obs, done = obs.astype(np.float32), term or trunc
+        rewards.append(r)
+    return np.asarray(rewards, dtype=np.float64)
+
+
+def batched(policy, task: str, omegas: np.ndarray, seeds: list[int], max_steps: int):
+    """Every (omega, seed) episode stepped together, in evaluate()'s order: lengths [W, E], returns [W, E, d]."""
+    from moma_ac.evaluation import EnvPool, run_episodes
+
+    jobs = [(k, s) for k in range(len(omegas)) for s in seeds]
+    lengths = np.zeros(len(jobs), dtype=np.int64)
+
+    def count(_obs, live):
+        lengths[live] += 1
+
+    envs = EnvPool(task, max_steps).take(len(jobs))
+    returns = run_episodes(policy, envs, omegas[[k for k, _ in jobs]].astype(np.float32), [s for _, s in jobs],
+                           visit=count)
+    return lengths.reshape(len(omegas), len(seeds)), returns.reshape(len(omegas), len(seeds), -1)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("bundle")
@@ -52,6 +85,7 @@ def main() -> None:
     p.add_argument("--seeds-from", type=int, help="with --episodes N: the seeds S .. S+N-1 instead of --seeds")
     p.add_argument("--episodes", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=1000)
+    p.add_argument("--batched", action="store_true", help="step all episodes together (moma-eval's way)")
     p.add_argument("--gammas", type=float, nargs="+", default=[],
                    help="also score each omega's policy at every omega under these discounts (1 = plain returns)")
     a = p.parse_args()
@@ -79,27 +113,24 @@ def main() -> None:
     if (a.seeds_from is None) != (a.episodes < 1):
         print("episodes_per_omega: error: --seeds-from S and --episodes N (>= 1) go together", file=sys.stderr)
         sys.exit(2)
+    if a.batched and a.gammas:
+        print("episodes_per_omega: error: --gammas needs each step's rewards: not with --batched", file=sys.stderr)
+        sys.exit(2)
     if a.seeds_from is not None:
         a.seeds = list(range(a.seeds_from, a.seeds_from + a.episodes))
     print(f"{task}: episode steps (of {a.max_steps}) and mean returns per omega, seeds {a.seeds}")
     omega0 = a.omega0 if a.omega0 else np.linspace(1.0, 0.0, a.omegas)
     omegas = np.array([[w0, 1.0 - w0] for w0 in omega0])
-    episodes = []  # per omega's policy: one [T, d] reward array per seed
-    for omega in omegas:
-        runs, omega_batch = [], omega[None].astype(np.float32)
-        for seed in a.seeds:
-            env = testbed.make(task, max_episode_steps=a.max_steps)
-            obs, done, rewards = env.reset_arrays(seed=seed).astype(np.float32), False, []
-            while not done:
-                obs, r, term, trunc = env.step_arrays(policy(obs[None], omega_batch)[0])
-                obs, done = obs.astype(np.float32), term or trunc
-                rewards.append(r)
-            runs.append(np.asarray(rewards, dtype=np.float64))
-        episodes.append(runs)
-        returns = np.mean([r.sum(axis=0) for r in runs], axis=0)
-        falls = sum(len(r) < a.max_steps for r in runs)  # the cap truncates; anything shorter terminated
-        print(f"  omega_0 {omega[0]:.{3 if a.omega0 else 2}f}: steps {[len(r) for r in runs]}, returns "
-              f"{np.round(returns, 1).tolist()}, falls {falls}/{len(runs)}")
+    if a.batched:
+        lengths, returns = batched(policy, task, omegas, a.seeds, a.max_steps)
+    else:
+        episodes = [[alone(policy, task, omega, seed, a.max_steps) for seed in a.seeds] for omega in omegas]
+        lengths = np.array([[len(r) for r in runs] for runs in episodes])
+        returns = np.array([[r.sum(axis=0) for r in runs] for runs in episodes])
+    for omega, steps, rets in zip(omegas, lengths, returns):
+        falls = int((steps < a.max_steps).sum())  # the cap truncates; anything shorter terminated
+        print(f"  omega_0 {omega[0]:.{3 if a.omega0 else 2}f}: steps {steps.tolist()}, returns "
+              f"{np.round(rets.mean(axis=0), 1).tolist()}, falls {falls}/{len(steps)}")
     if a.gammas:
         print_scores(omegas, episodes, a.gammas)
 

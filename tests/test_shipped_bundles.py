@@ -156,6 +156,27 @@ def test_episodes_per_omega_at_given_omegas_counts_the_falls(tmp_path):
         assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
 
 
+def test_episodes_per_omega_batched_plays_as_the_evaluation_does():
+    """--batched steps every episode together, as moma-eval does: the same returns as evaluate() for those seeds
+    (one at a time is a policy node's way; on a chaotic gait the two can part)."""
+    from moma_ac.evaluation import bundle_team_policy, evaluate
+    script = [str(BIN / "python"), str(REPO / "scripts" / "episodes_per_omega.py")]
+    walker = str(REPO / "bundles" / "Walker2d-2x3")
+    r = subprocess.run([*script, walker, "--omegas", "3", "--seeds-from", "10000", "--episodes", "3", "--max-steps",
+                        "300", "--batched"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    rows = [line for line in r.stdout.splitlines() if "omega_0" in line]
+    printed = [json.loads(line[line.index("returns ") + 8:line.index("], falls") + 1]) for line in rows]
+    cs = evaluate(bundle_team_policy(walker), "Walker2d-2x3", n_weights=3, episodes_per_weight=3, seed=10000,
+                  max_episode_steps=300, n_utility_weights=0)
+    np.testing.assert_allclose(printed, np.round(cs.returns, 1), rtol=0, atol=0.051)
+    for line in rows:
+        steps = json.loads(line[line.index("steps ") + 6:line.index("]") + 1])
+        assert len(steps) == 3 and line.endswith(f"falls {sum(s < 300 for s in steps)}/3"), line
+    bad = subprocess.run([*script, walker, "--batched", "--gammas", "1"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "not with --batched" in bad.stderr and "Traceback" not in bad.stderr
+
+
 def _heldout_module():
     import importlib.util
     spec = importlib.util.spec_from_file_location("heldout_coverage", REPO / "scripts" / "heldout_coverage.py")
