@@ -10,6 +10,8 @@ policy falls or stands still, which consistency alone does not say:
 --batched plays every episode of every omega stepped together, as moma-eval and moma-distill do (the same returns
 as evaluation.evaluate for those seeds); by default each episode is played alone, as a policy node does. Where a
 gait is chaotic the two differ: the batch's float round-off alone decides some falls (Walker2d's walking gaits).
+--compare plays both ways and prints, after each omega's line (one at a time), the batched steps and falls, and
+at the end how many episodes fall in one way only.
 
 With --gammas G ... (two objectives) it also scores every omega's policy at every omega w by w's utility of its
 G-discounted return (what TD3 maximises) and of its plain return (G = 1, what EUM scores), and prints for each w
@@ -86,6 +88,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=1000)
     p.add_argument("--batched", action="store_true", help="step all episodes together (moma-eval's way)")
+    p.add_argument("--compare", action="store_true", help="play one at a time and batched; count the falls that differ")
     p.add_argument("--gammas", type=float, nargs="+", default=[],
                    help="also score each omega's policy at every omega under these discounts (1 = plain returns)")
     a = p.parse_args()
@@ -113,8 +116,9 @@ def main() -> None:
     if (a.seeds_from is None) != (a.episodes < 1):
         print("episodes_per_omega: error: --seeds-from S and --episodes N (>= 1) go together", file=sys.stderr)
         sys.exit(2)
-    if a.batched and a.gammas:
-        print("episodes_per_omega: error: --gammas needs each step's rewards: not with --batched", file=sys.stderr)
+    if a.batched and (a.gammas or a.compare):
+        print("episodes_per_omega: error: --gammas needs each step's rewards and --compare plays both ways: "
+              "not with --batched", file=sys.stderr)
         sys.exit(2)
     if a.seeds_from is not None:
         a.seeds = list(range(a.seeds_from, a.seeds_from + a.episodes))
@@ -127,10 +131,18 @@ def main() -> None:
         episodes = [[alone(policy, task, omega, seed, a.max_steps) for seed in a.seeds] for omega in omegas]
         lengths = np.array([[len(r) for r in runs] for runs in episodes])
         returns = np.array([[r.sum(axis=0) for r in runs] for runs in episodes])
-    for omega, steps, rets in zip(omegas, lengths, returns):
+    other = batched(policy, task, omegas, a.seeds, a.max_steps)[0] if a.compare else None
+    for k, (omega, steps, rets) in enumerate(zip(omegas, lengths, returns)):
         falls = int((steps < a.max_steps).sum())  # the cap truncates; anything shorter terminated
-        print(f"  omega_0 {omega[0]:.{3 if a.omega0 else 2}f}: steps {steps.tolist()}, returns "
-              f"{np.round(rets.mean(axis=0), 1).tolist()}, falls {falls}/{len(steps)}")
+        line = (f"  omega_0 {omega[0]:.{3 if a.omega0 else 2}f}: steps {steps.tolist()}, returns "
+                f"{np.round(rets.mean(axis=0), 1).tolist()}, falls {falls}/{len(steps)}")
+        if other is not None:
+            line += f" | batched: steps {other[k].tolist()}, falls {int((other[k] < a.max_steps).sum())}/{len(steps)}"
+        print(line)
+    if other is not None:
+        fell, fell_batched = lengths < a.max_steps, other < a.max_steps
+        print(f"falls one at a time {fell.sum()}, batched {fell_batched.sum()}, of {lengths.size} episodes; the fall "
+              f"differs in {(fell != fell_batched).sum()}, the length in {(lengths != other).sum()}")
     if a.gammas:
         print_scores(omegas, episodes, a.gammas)
 

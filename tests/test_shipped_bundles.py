@@ -173,8 +173,21 @@ def test_episodes_per_omega_batched_plays_as_the_evaluation_does():
     for line in rows:
         steps = json.loads(line[line.index("steps ") + 6:line.index("]") + 1])
         assert len(steps) == 3 and line.endswith(f"falls {sum(s < 300 for s in steps)}/3"), line
-    bad = subprocess.run([*script, walker, "--batched", "--gammas", "1"], capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "not with --batched" in bad.stderr and "Traceback" not in bad.stderr
+    both = subprocess.run([*script, walker, "--omegas", "3", "--seeds-from", "10000", "--episodes", "3", "--max-steps",
+                           "300", "--compare"], capture_output=True, text=True, timeout=120)
+    assert both.returncode == 0, both.stderr
+    pairs = [line.split(" | batched: ") for line in both.stdout.splitlines() if "omega_0" in line]
+    batched_run = [f"steps {row[row.index('steps ') + 6:row.index(']') + 1]}, {row[row.index('falls '):]}" for row in rows]
+    assert [batched for _, batched in pairs] == batched_run  # its batched half is the --batched run
+    alone = [json.loads(a[a.index("steps ") + 6:a.index("]") + 1]) for a, _ in pairs]
+    together = [json.loads(b[6:b.index("]") + 1]) for _, b in pairs]
+    fell, fell_batched = np.array(alone) < 300, np.array(together) < 300
+    assert both.stdout.splitlines()[-1] == (f"falls one at a time {fell.sum()}, batched {fell_batched.sum()}, of 9 "
+                                            f"episodes; the fall differs in {(fell != fell_batched).sum()}, the length "
+                                            f"in {(np.array(alone) != np.array(together)).sum()}")
+    for flags in (["--gammas", "1"], ["--compare"]):
+        bad = subprocess.run([*script, walker, "--batched", *flags], capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and "not with --batched" in bad.stderr and "Traceback" not in bad.stderr
 
 
 def _heldout_module():
