@@ -128,7 +128,11 @@ def main() -> None:
     if a.batched:
         lengths, returns = batched(policy, task, omegas, a.seeds, a.max_steps)
     else:
-        episodes = [[alone(policy, task, omega, seed, a.max_steps) for seed in a.seeds] for omega in omegas]
+        from tqdm import tqdm
+
+        # one at a time is the slow way (minutes for 100 omegas): a bar on stderr, stdout stays the table
+        episodes = [[alone(policy, task, omega, seed, a.max_steps) for seed in a.seeds]
+                    for omega in tqdm(omegas, desc="playing alone", unit="omega", file=sys.stderr, mininterval=1.0)]
         lengths = np.array([[len(r) for r in runs] for runs in episodes])
         returns = np.array([[r.sum(axis=0) for r in runs] for runs in episodes])
     other = batched(policy, task, omegas, a.seeds, a.max_steps)[0] if a.compare else None

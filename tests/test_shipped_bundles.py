@@ -120,6 +120,7 @@ def test_episodes_per_omega_script_reports_each_omegas_episode_lengths(tmp_path)
     rows = [line for line in r.stdout.splitlines() if "omega_0" in line]
     assert [line.split(":")[0].strip() for line in rows] == ["omega_0 1.00", "omega_0 0.50", "omega_0 0.00"]
     assert all("steps [20]" in line for line in rows), rows  # no fall in 20 steps: the cap ends each one
+    assert "playing alone" in r.stderr and "3/3" in r.stderr, r.stderr  # progress over the omegas, on stderr
     bad = subprocess.run([*script, str(tmp_path / "missing")], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "is not a directory" in bad.stderr and "Traceback" not in bad.stderr
 
