@@ -36,6 +36,14 @@ def write_runs(root, errors_mean):
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
     write_runs(root, {"moma-td3": -3.0, "moma-ddpg": -1.0})  # both conservative: ddpg's claim fails
+    for seed in range(2):  # a named variant of moma-td3 (moma-sweep --name): its study records the algorithm
+        d = root / TASK / "moma-td3-shipped" / f"seed_{seed}"
+        d.mkdir(parents=True)
+        (d / "metrics.json").write_text(json.dumps([{"step": 2000, "episode": 2, "eum": 1500.0 + seed, "eu_cs": 1600.0,
+                                                      "consistency": 0.94, "hv": 3.0e6, "cardinality": 9,
+                                                      "sparsity": 1e4, "wall_s": 1.0}]))
+        e = np.random.default_rng(10 + seed).normal(-2.0, 5.0, 100)
+        (d / "overestimation.json").write_text(json.dumps({"algo": "moma-td3", "errors": e.tolist()}))
     # 1000 resamples, not the default 5000: the bootstrap is nearly all of moma-report's time (35 s of 40)
     res = run_cli("moma-report", root, "--out", root / "report", "--bootstrap-reps", "1000")
     assert res.returncode == 0, res.stderr
@@ -56,6 +64,8 @@ def test_verdicts_follow_the_data(report):
     assert not any("outer-td3" in k for k in c)  # no runs of it: no claim tested
     assert c["moma-td3: utility error conservative (mean error < 0)"]["verdict"] == "holds"
     assert c["moma-ddpg: utility error optimistic (mean error > 0)"]["verdict"] == "does not hold"
+    shipped = c["moma-td3-shipped: utility error conservative (mean error < 0)"]  # in moma-td3's direction
+    assert shipped["verdict"] == "holds" and shipped["seeds"] == "2" and shipped["n"] == "200"
 
 
 def test_statistics_equal_their_definitions(report):
@@ -82,6 +92,22 @@ def test_markdown_has_the_papers_rows_and_figures_exist(report):
     for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-2x3_hv.png", "fronts_HalfCheetah-2x3.png",
                 *(f"fronts_HalfCheetah-2x3_{a}.png" for a in FINAL)):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+
+
+def test_bootstrap_intervals_are_reproducible_and_leave_numpys_global_rng_alone():
+    """rliable resamples with np.random.choice whatever random_state it gets: the intervals once changed from one
+    moma-report run to the next. Seeded, they depend on the seed only, and the caller's RNG stream goes on."""
+    from moma_ac.statistics import iqm, probability_of_improvement
+    a, b = [2.53e6, 2.59e6, 2.96e6, 3.28e6, 3.16e6], [2.32e6, 2.68e6, 0.0]
+    runs = []
+    for global_seed in (1, 2):
+        np.random.seed(global_seed)
+        runs.append((iqm({"a": a, "b": b}, reps=300), probability_of_improvement(a, b, reps=300)))
+        after = np.random.random()
+        np.random.seed(global_seed)
+        assert after == np.random.random()  # the global stream as if the bootstrap had not run
+    assert runs[0] == runs[1]
+    assert iqm({"a": a}, reps=300, seed=1) != iqm({"a": a}, reps=300, seed=0)
 
 
 def test_band_is_the_t_interval_of_the_mean():

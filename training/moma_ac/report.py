@@ -148,15 +148,17 @@ def claim_rows(runs, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> list[di
 
 def utility_error_rows(runs) -> list[dict]:
     """The paper's utility-error claims (MOMA-TD3 conservative, MOMA-DDPG optimistic): one-sided t-test in the
-    paper's direction of the errors of all seeds pooled; effect size mean / std; seeds whose own test agrees."""
+    paper's direction of the errors of all seeds pooled; effect size mean / std; seeds whose own test agrees.
+    A named variant (moma-sweep --name, e.g. moma-td3-shipped) is tested in its training algorithm's direction."""
     rows = []
     for (task, algo), rs in sorted(group(runs).items()):
         studies = [r["overestimation"] for r in rs if r.get("overestimation")]
-        if algo not in PAPER_HYPOTHESIS or not studies:
+        base = algo if algo in PAPER_HYPOTHESIS else (studies[0].get("algo") if studies else None)
+        if base not in PAPER_HYPOTHESIS:
             continue
-        pooled = summarise([e for st in studies for e in st["errors"]], algo)
-        agree = sum(summarise(st["errors"], algo)["p_paper"] < ALPHA for st in studies)
-        rows.append({"task": task, "algo": algo, "claim": f"{algo}: utility error {HYPOTHESIS_WORDS[PAPER_HYPOTHESIS[algo]]}",
+        pooled = summarise([e for st in studies for e in st["errors"]], base)
+        agree = sum(summarise(st["errors"], base)["p_paper"] < ALPHA for st in studies)
+        rows.append({"task": task, "algo": algo, "claim": f"{algo}: utility error {HYPOTHESIS_WORDS[PAPER_HYPOTHESIS[base]]}",
                      "seeds": len(studies), "n": pooled["n"], "mean": pooled["mean"], "std": pooled["std"],
                      "effect": pooled["mean"] / pooled["std"] if pooled["std"] > 0 else float("nan"),
                      "p_paper": pooled["p_paper"], "seeds_agreeing": agree,

@@ -49,11 +49,16 @@ def mean_band(values: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.n
 
 
 @contextlib.contextmanager
-def _quiet():
-    """rliable hands arch a RandomState, which arch deprecates with a FutureWarning on every call."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
+def _seeded(seed: int):
+    """rliable's stratified bootstrap draws its resamples from numpy's global RNG (np.random.choice) whatever
+    random_state it is given, so its intervals changed from run to run: seed that RNG for the call and give the
+    caller's state back."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
         yield
+    finally:
+        np.random.set_state(state)
 
 
 def iqm(scores_by_method: dict[str, np.ndarray], reps: int = BOOTSTRAP_REPS, seed: int = 0) -> dict[str, dict]:
@@ -62,9 +67,8 @@ def iqm(scores_by_method: dict[str, np.ndarray], reps: int = BOOTSTRAP_REPS, see
     from rliable import library as rly, metrics as rmetrics
 
     scores = {k: np.asarray(v, dtype=np.float64).reshape(-1, 1) for k, v in scores_by_method.items()}
-    with _quiet():
-        est, ci = rly.get_interval_estimates(scores, lambda x: np.array([rmetrics.aggregate_iqm(x)]), reps=reps,
-                                             random_state=np.random.RandomState(seed))
+    with _seeded(seed):
+        est, ci = rly.get_interval_estimates(scores, lambda x: np.array([rmetrics.aggregate_iqm(x)]), reps=reps)
     return {k: {"iqm": float(est[k][0]), "low": float(ci[k][0, 0]), "high": float(ci[k][1, 0])} for k in scores}
 
 
@@ -73,8 +77,7 @@ def probability_of_improvement(a, b, reps: int = BOOTSTRAP_REPS, seed: int = 0) 
     from rliable import library as rly, metrics as rmetrics
 
     pair = (np.asarray(a, dtype=np.float64).reshape(-1, 1), np.asarray(b, dtype=np.float64).reshape(-1, 1))
-    with _quiet():
-        est, ci = rly.get_interval_estimates({"a,b": pair}, rmetrics.probability_of_improvement, reps=reps,
-                                             random_state=np.random.RandomState(seed))
+    with _seeded(seed):
+        est, ci = rly.get_interval_estimates({"a,b": pair}, rmetrics.probability_of_improvement, reps=reps)
     low, high = np.ravel(ci["a,b"])
     return {"p_improve": float(est["a,b"]), "low": float(low), "high": float(high)}
