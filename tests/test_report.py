@@ -193,7 +193,7 @@ def test_the_readmes_comparison_table_is_the_studys_summary():
     method, EUM mean (std) and HV; a method without finished runs shows a dash."""
     from conftest import REPO
     names = {"moma-td3": "MOMA-TD3", "moma-ddpg": "MOMA-DDPG", "outer-td3": "Outer-loop MA-TD3 (grid 5)",
-             "ind-td3": "IND MO-TD3"}
+             "ind-td3": "IND MO-TD3", "moma-td3-shipped": "MOMA-TD3, shipped options"}
     readme = (REPO / "README.md").read_text()
     with open(REPO / "results" / "paper-study" / "summary.csv") as f:
         summary = {r["algo"]: r for r in csv.DictReader(f) if r["task"] == TASK and r["algo"] in names}
