@@ -8,8 +8,9 @@ import warnings
 
 import numpy as np
 
-# rliable's default is 50k; with 3-5 seeds there are few distinct resamples, and 2k, 5k and 50k reps gave the
-# same 95% intervals to every digit (measured, 5 and 3 seeds), at a tenth of the time
+# rliable's default is 50k; with 3-5 seeds there are few distinct resamples, so a bound sits on a step of a
+# discrete distribution: 2k, 5k and 50k reps gave the same bounds or the neighbouring step (the paper study's
+# 5 vs 3 seeds: MOMA-TD3's HV low 2.549e6 at 2k and 50k, 2.571e6 at 5k), at a tenth of the time
 BOOTSTRAP_REPS = 5_000
 
 
