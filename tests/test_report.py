@@ -140,6 +140,7 @@ def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path)
     md = (root / "report" / "report.md").read_text()
     assert "- HalfCheetah-2x3 ind-td3 seed 3: final row from abc123:summary.csv" in md
     assert (root / "report" / "fronts_HalfCheetah-2x3_ind-td3.png").is_file()
+    assert "utility error" not in (root / "report" / "claims.csv").read_text()  # no run has samples: no claim
 
 
 def test_the_studys_collected_runs_are_not_ignored_by_git():
