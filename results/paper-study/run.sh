@@ -56,3 +56,7 @@ moma-sweep "${common[@]}" --algos moma-td3 --seeds 5; collect
 moma-sweep "${common[@]}" --algos moma-td3 --name moma-td3-shipped --seeds 5 --preference-relabel 0.5 \
   --preference-alpha 2 4 --objective-norm reward-std --actor-partner-actions policy
 collect
+# 4. beyond what issue 16 requires ("extend to 0-4 if CPU allows"): the baselines' seeds 3-4, MOMA-DDPG and
+#    Outer-loop first (MOMA-TD3 > each is not significant on a metric at 3 seeds), IND last (4-5 h a run)
+moma-sweep "${common[@]}" --algos moma-ddpg,outer-td3 --grid-size 5 --seeds 5; collect
+moma-sweep "${common[@]}" --algos ind-td3 --seeds 5; collect
