@@ -153,8 +153,10 @@ def utility_error_rows(runs) -> list[dict]:
     rows = []
     for (task, algo), rs in sorted(group(runs).items()):
         studies = [r["overestimation"] for r in rs if r.get("overestimation")]
-        base = algo if algo in PAPER_HYPOTHESIS else studies[0].get("algo") if studies else None
-        if base not in PAPER_HYPOTHESIS or not studies:
+        if not studies:  # no samples, no claim
+            continue
+        base = algo if algo in PAPER_HYPOTHESIS else studies[0].get("algo")
+        if base not in PAPER_HYPOTHESIS:
             continue
         pooled = summarise([e for st in studies for e in st["errors"]], base)
         agree = sum(summarise(st["errors"], base)["p_paper"] < ALPHA for st in studies)
