@@ -56,6 +56,26 @@ def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the
     assert "removed the capsule of hop" in capsys.readouterr().out and capsule.capsules_under(caps) == []
 
 
+def test_unpack_keeps_a_run_a_trainer_started_beside_it(tmp_path, monkeypatch, capsys):
+    """A trainer that started the run afresh (no checkpoint yet) holds it: unpack leaves it to that trainer."""
+    from test_run_lock import Holder
+
+    runs, caps = tmp_path / "runs", tmp_path / "caps"
+    interrupted_run(runs / "hop", monkeypatch)
+    capsule_main(["pack", str(runs), str(caps)])
+    shutil.rmtree(runs)
+    holder = Holder(runs / "hop")
+    try:
+        assert capsule_main(["unpack", str(caps), str(runs)]) == 0
+        assert f"kept hop: run directory '{runs / 'hop'}' is in use by another process (pid {holder.proc.pid}" \
+            in capsys.readouterr().out
+        assert not (runs / "hop" / "checkpoint").exists()
+    finally:
+        holder.stop()
+    assert capsule_main(["unpack", str(caps), str(runs)]) == 0
+    assert "unpacked hop" in capsys.readouterr().out and (runs / "hop" / "checkpoint" / "state.json").is_file()
+
+
 def test_a_capsule_whose_actions_do_not_replay_to_its_buffer_is_refused_unless_inexact_is_allowed(tmp_path, monkeypatch, capsys):
     runs, caps = tmp_path / "runs", tmp_path / "caps"
     interrupted_run(runs / "hop", monkeypatch)

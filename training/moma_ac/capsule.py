@@ -20,6 +20,7 @@ from . import testbed
 from .buffer import ReplayBuffer
 from .errors import MomaError
 from .io import atomic_write_json, new_temp_dir, replace_dir
+from .run_lock import RunLock
 from .training import buffer_reward
 
 FORMAT = 1
@@ -159,16 +160,19 @@ def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True, allow_inexac
         fields, differing = e.fields, e.differing
     m = json.loads((capsule_dir / "manifest.json").read_text())
     run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = new_temp_dir(run_dir / "checkpoint")
-    shutil.copyfile(capsule_dir / "model.safetensors", tmp / "model.safetensors")
-    state = json.loads((capsule_dir / "state.json").read_text())
-    if differing:
-        state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
-    atomic_write_json(tmp / "state.json", state)
-    np.savez(tmp / "buffer.npz", **fields, meta=np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64))
-    if not (run_dir / "config.json").exists():
-        shutil.copyfile(capsule_dir / "config.json", run_dir / "config.json")
-    replace_dir(tmp, run_dir / "checkpoint")
+    with RunLock(run_dir):  # a trainer that started this run meanwhile keeps it
+        if (run_dir / "checkpoint").exists():
+            raise MomaError(f"{str(run_dir)!r} already has a checkpoint; unpack refuses to replace it")
+        tmp = new_temp_dir(run_dir / "checkpoint")
+        shutil.copyfile(capsule_dir / "model.safetensors", tmp / "model.safetensors")
+        state = json.loads((capsule_dir / "state.json").read_text())
+        if differing:
+            state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
+        atomic_write_json(tmp / "state.json", state)
+        np.savez(tmp / "buffer.npz", **fields, meta=np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64))
+        if not (run_dir / "config.json").exists():
+            shutil.copyfile(capsule_dir / "config.json", run_dir / "config.json")
+        replace_dir(tmp, run_dir / "checkpoint")
     return differing
 
 

@@ -17,6 +17,7 @@ from .algos import make_config
 from .io import atomic_write_json, ensure_writable_dir
 from .errors import MomaError
 from .preferences import equally_spaced
+from .run_lock import RunLock
 from .testbed import check_task_id
 from .tracking import tracker_for
 from .training import RunConfig, Trainer, write_metrics
@@ -42,6 +43,11 @@ def train_outer_loop(run: RunConfig, algo_config=None, grid_size: int = 5, resum
         raise MomaError("outer-td3 trains one fixed omega per grid point (--grid-size): --preference-alpha, "
                         "--preference-uniform and --target-omegas do not apply")
     out = ensure_writable_dir(run.out)
+    with RunLock(out):  # its members claim their own omega_k directories
+        return _train_members(run, out, algo_config, grid_size, resume, progress)
+
+
+def _train_members(run: RunConfig, out: Path, algo_config, grid_size: int, resume: bool, progress: bool) -> dict:
     d = len(check_task_id(run.task).objectives)
     grid = equally_spaced(grid_size, d)
     u_weights = equally_spaced(run.utility_weights, d)

@@ -11,6 +11,9 @@ from pathlib import Path
 from .algos import OUTER_LOOP, make_config
 from .io import atomic_write_json
 from .metrics import NAMES
+from .run_lock import RunInUse, RunLock
+
+IN_USE = "in_use"  # a run_job result: the run is claimed by another process; the message
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,25 @@ def job_dir(root: str | Path, task: str, algo: str, seed: int) -> Path:
 
 def run_job(job: Job) -> dict:
     """Train one run to completion (or resume it) and return its final metrics. Runs in a Ray worker."""
+    done = Path(job.out) / "done.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    Path(job.out).mkdir(parents=True, exist_ok=True)
+    try:
+        lock = RunLock(job.out).acquire()  # held to done.json: the overestimation study and summary included
+    except RunInUse as e:  # another sweep or moma-train has it: left to that one, and said at the end
+        return {IN_USE: str(e)}
+    try:
+        if done.is_file():  # finished by that other process while this job waited to start
+            return json.loads(done.read_text())
+        summary = _train(job)
+        atomic_write_json(done, summary)
+        return summary
+    finally:
+        lock.release()
+
+
+def _train(job: Job) -> dict:
     import torch
 
     from .device import on_cpu
@@ -39,9 +61,6 @@ def run_job(job: Job) -> dict:
     from .overestimation import PAPER_HYPOTHESIS, study
     from .training import RunConfig, Trainer
 
-    done = Path(job.out) / "done.json"
-    if done.is_file():
-        return json.loads(done.read_text())
     options = {"threads": 1, **job.run_options}  # one CPU per Ray task unless told otherwise
     if options.get("tensorboard"):  # one event-file dir per run, named like its run directory
         options["tensorboard"] = str(job_dir(options["tensorboard"], job.task, job.method or job.algo, job.seed))
@@ -59,10 +78,8 @@ def run_job(job: Job) -> dict:
             res = study(on_cpu(a.actor), on_cpu(a.critics), job.task, gamma=a.cfg.gamma, max_episode_steps=run.max_episode_steps,
                         algo=job.algo)
             atomic_write_json(Path(job.out) / "overestimation.json", res)
-    summary = {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,
-               **{k: row[k] for k in NAMES}}
-    atomic_write_json(done, summary)
-    return summary
+    return {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,
+            **{k: row[k] for k in NAMES}}
 
 
 def jobs_for(root, tasks, algos, seeds: int, steps: int, name: str | None = None, **kw) -> list[Job]:
@@ -99,7 +116,8 @@ def identified(job: Job, record: dict) -> dict:
 
 
 def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> list[dict]:
-    """Run `jobs` as Ray tasks; finished runs are read back without Ray work."""
+    """Run `jobs` as Ray tasks; finished runs are read back without Ray work. A run another process is writing
+    is left to it: its record is {IN_USE: why} (with its identity), and the others go on."""
     import ray
     from tqdm import tqdm
 
@@ -123,7 +141,8 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
                 for f in ready:
                     j = futures.pop(f)
                     results[j.out] = identified(j, ray.get(f))
-                    last = f"; last: {j.task} {j.method or j.algo} seed {j.seed} eum {results[j.out]['eum']:.0f}"
+                    if IN_USE not in results[j.out]:
+                        last = f"; last: {j.task} {j.method or j.algo} seed {j.seed} eum {results[j.out]['eum']:.0f}"
                 if progress:
                     bar.n = sum(steps_done(j) for j in jobs)
                     bar.set_postfix_str(f"runs {len(results)}/{len(jobs)} done{last}")

@@ -24,6 +24,7 @@ from .errors import MomaError
 from .evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
 from .io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from .preferences import sample_simplex
+from .run_lock import RunLock
 from .tracking import tracker_for
 
 METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
@@ -120,6 +121,15 @@ class Trainer:
         self.device = devices.resolve(run.device)  # before anything is written: a bad device leaves no run dir
         self.dir = ensure_writable_dir(run.out)
         self.ckpt_dir = self.dir / "checkpoint"
+        # held from here to the end of train(): no other process writes this run meanwhile
+        self.lock = RunLock(self.dir).acquire()
+        try:
+            self._setup(run, algo_config, resume)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _setup(self, run: RunConfig, algo_config, resume: bool) -> None:
         if run.threads:
             torch.set_num_threads(run.threads)
         if self.ckpt_dir.exists() and not resume:
@@ -238,6 +248,7 @@ class Trainer:
         from tqdm import tqdm
 
         st, run = self.state, self.run
+        self.lock.acquire()  # again, for a second train() of this Trainer
         bar = tqdm(total=run.steps, initial=st["step"], disable=not self.progress, unit="step",
                    dynamic_ncols=True, mininterval=1.0)
         t0, wall0, last_step = time.perf_counter(), st["wall_s"], st["step"]
@@ -270,4 +281,5 @@ class Trainer:
             bar.close()
             if self.tracker:
                 self.tracker.close()
+            self.lock.release()
         return st["rows"][-1] if st["rows"] else None

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .. import capsule
 from ..errors import MomaError
+from ..run_lock import RunInUse
 
 
 def main(argv=None) -> int:
@@ -49,7 +50,11 @@ def main(argv=None) -> int:
             if (args.runs / rel / "checkpoint").exists():
                 print(f"kept {label}: {args.runs / rel} already has a checkpoint")
                 continue
-            differing = capsule.unpack(cap, args.runs / rel, allow_inexact=args.allow_inexact)
+            try:
+                differing = capsule.unpack(cap, args.runs / rel, allow_inexact=args.allow_inexact)
+            except RunInUse as e:  # a trainer started it from scratch meanwhile: that run is kept
+                print(f"kept {label}: {e}")
+                continue
             how = f"inexactly: fields {', '.join(differing)} differ" if differing else "bit for bit"
             print(f"unpacked {label} into {args.runs / rel}, {how} (resume it with --resume)")
         print(f"{len(caps)} capsule(s) under {args.capsules}")

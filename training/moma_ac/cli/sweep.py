@@ -8,7 +8,7 @@ from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
 from ..errors import MomaError
 from ..io import atomic_write_json, ensure_writable_dir
 from ..metrics import summary_line
-from ..sweep import describe, jobs_for, run_sweep
+from ..sweep import IN_USE, describe, jobs_for, run_sweep
 from ..testbed import check_task_id
 from ..training import RunConfig
 from .common import add_dataclass_flags, algo_overrides, run_cli
@@ -61,9 +61,12 @@ def main(argv=None) -> int:
                     grid_size=a.grid_size, name=a.name)
     atomic_write_json(f"{a.out}/sweep{'-' + a.name if a.name else ''}.json", describe(jobs))
     results = run_sweep(jobs, address=a.address, num_cpus=a.cpus, progress=not a.no_progress)
-    for r in results:
+    finished = [r for r in results if IN_USE not in r]
+    for r in finished:
         print(f"{r['task']:18s} {r.get('method', r['algo']):10s} seed {r['seed']}: {summary_line(r)}")
-    print(f"{len(results)} runs in {a.out}; tables and plots: moma-report {a.out}")
+    print(f"{len(finished)} runs in {a.out}; tables and plots: moma-report {a.out}")
+    if len(finished) < len(results):
+        raise MomaError("left to the other process, not run: " + "; ".join(r[IN_USE] for r in results if IN_USE in r))
     return 0
 
 

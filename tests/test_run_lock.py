@@ -1,0 +1,100 @@
+"""One writer per run directory (moma_ac.run_lock): a second process is refused with one clear message (a
+trainer, a sweep's run), a killed holder leaves no stale claim, and a sweep leaves a run another process is
+writing to it while its other runs finish."""
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from conftest import run_cli
+from moma_ac.run_lock import RunInUse, RunLock
+
+HOLD = "import sys; from moma_ac.run_lock import RunLock; RunLock(sys.argv[1]).acquire(); print('held', flush=True); sys.stdin.read()"
+
+
+class Holder:
+    """Another process holding the claim on `run_dir` until stop() (or SIGKILL)."""
+
+    def __init__(self, run_dir):
+        run_dir.mkdir(parents=True, exist_ok=True)
+        self.proc = subprocess.Popen([sys.executable, "-c", HOLD, str(run_dir)], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, text=True)
+        ready, _, _ = select.select([self.proc.stdout], [], [], 60)
+        if not ready or self.proc.stdout.readline().strip() != "held":
+            self.stop()
+            pytest.fail("the holder process did not claim the run")
+
+    def stop(self, sig=None):
+        if self.proc.poll() is None:
+            if sig is None:
+                self.proc.stdin.close()  # it returns from stdin.read() and exits, releasing the claim
+            else:
+                self.proc.send_signal(sig)
+        self.proc.wait(timeout=30)
+
+
+@pytest.fixture
+def holders():
+    started = []
+    yield lambda run_dir: started.append(Holder(run_dir)) or started[-1]
+    for h in started:
+        h.stop(signal.SIGKILL)
+
+
+def test_a_second_process_is_refused_and_a_killed_holder_leaves_no_stale_claim(tmp_path, holders):
+    run = tmp_path / "run"
+    holder = holders(run)
+    with pytest.raises(RunInUse, match=rf"'{run}' is in use by another process \(pid {holder.proc.pid} on .*, since "):
+        RunLock(run).acquire()
+    holder.stop(signal.SIGKILL)  # as a session's end kills a run: the kernel drops its flock
+    with RunLock(run) as lock, RunLock(run) as again:  # re-entrant within this process (a sweep job, its Trainer)
+        assert lock.held and again.held
+        other = subprocess.run([sys.executable, "-c", HOLD, str(run)], input="", capture_output=True, text=True,
+                               timeout=60)
+        assert other.returncode == 1 and "RunInUse" in other.stderr and f"pid {os.getpid()}" in other.stderr
+    assert not lock.held
+    holders(run).stop()  # free again once this process let go of both claims
+
+
+def test_moma_train_beside_a_run_in_use_exits_with_one_line_and_leaves_the_run_alone(tmp_path, holders):
+    out = tmp_path / "run"
+    tiny = ["--task", "Hopper-3x1", "--steps", "120", "--eval-every-episodes", "2", "--eval-weights", "2",
+            "--utility-weights", "2", "--eval-episodes", "1", "--max-episode-steps", "40", "--learning-starts", "50",
+            "--batch-size", "16", "--hidden", "16", "--no-progress", "--out", out]
+    assert run_cli("moma-train", *tiny).returncode == 0
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != ".run.lock"}
+    holder = holders(out)
+    beside = run_cli("moma-train", *tiny, "--resume")
+    assert beside.returncode == 2 and beside.stderr.count("\n") == 1, beside.stderr
+    assert beside.stderr.startswith(f"moma-train: error: run directory '{out}' is in use by another process "
+                                    f"(pid {holder.proc.pid} on ")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != ".run.lock"} == written
+    holder.stop()
+    assert run_cli("moma-train", *tiny, "--resume").returncode == 0
+
+
+def test_a_sweep_leaves_a_run_in_use_to_its_writer_and_finishes_the_others(tmp_path, holders):
+    out = tmp_path / "sweep"
+    sweep = ["--tasks", "Hopper-3x1", "--algos", "moma-td3", "--seeds", "2", "--steps", "120", "--eval-every-episodes",
+             "2", "--eval-weights", "2", "--utility-weights", "2", "--eval-episodes", "1", "--max-episode-steps", "40",
+             "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "2", "--no-progress",
+             "--out", out]
+    seed_0, seed_1 = out / "Hopper-3x1" / "moma-td3" / "seed_0", out / "Hopper-3x1" / "moma-td3" / "seed_1"
+    holder = holders(seed_1)
+    res = run_cli("moma-sweep", *sweep, timeout=600)
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert "1 runs in" in res.stdout and "seed 0: eum=" in res.stdout
+    last = res.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"moma-sweep: error: left to the other process, not run: run directory '{seed_1}' is in use "
+                           f"by another process (pid {holder.proc.pid} on "), last
+    assert (seed_0 / "done.json").is_file() and not (seed_1 / "config.json").exists()
+    holder.stop()
+    finished = (seed_0 / "done.json").stat().st_mtime_ns
+    res = run_cli("moma-sweep", *sweep, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert json.loads((seed_1 / "done.json").read_text())["seed"] == 1
+    assert (seed_0 / "done.json").stat().st_mtime_ns == finished  # skipped: it had finished
