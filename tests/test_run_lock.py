@@ -1,6 +1,7 @@
 """One writer per run directory (moma_ac.run_lock): a second process is refused with one clear message (a
 trainer, a sweep's run), a killed holder leaves no stale claim, and a sweep leaves a run another process is
 writing to it while its other runs finish."""
+import errno
 import json
 import os
 import select
@@ -58,6 +59,23 @@ def test_a_second_process_is_refused_and_a_killed_holder_leaves_no_stale_claim(t
         assert other.returncode == 1 and "RunInUse" in other.stderr and f"pid {os.getpid()}" in other.stderr
     assert not lock.held
     holders(run).stop()  # free again once this process let go of both claims
+
+
+def test_a_filesystem_without_flock_runs_unlocked_and_says_so(tmp_path, monkeypatch):
+    import fcntl
+
+    def failing(code, why):
+        def flock(fd, op):
+            raise OSError(code, why)
+        return flock
+    monkeypatch.setattr(fcntl, "flock", failing(errno.ENOLCK, "No locks available"))  # some network mounts
+    with pytest.warns(UserWarning, match=r"cannot lock \(No locks available\); nothing stops a second trainer"):
+        lock = RunLock(tmp_path).acquire()
+    assert lock.held
+    lock.release()
+    monkeypatch.setattr(fcntl, "flock", failing(errno.EIO, "I/O error"))
+    with pytest.raises(OSError, match="I/O error"):  # any other failure is not hidden
+        RunLock(tmp_path).acquire()
 
 
 def test_moma_train_beside_a_run_in_use_exits_with_one_line_and_leaves_the_run_alone(tmp_path, holders):

@@ -44,7 +44,7 @@ def run_job(job: Job) -> dict:
     except RunInUse as e:  # another sweep or moma-train has it: left to that one, and said at the end
         return {IN_USE: str(e)}
     try:
-        if done.is_file():  # finished by that other process while this job waited to start
+        if done.is_file():  # finished by another process between the check above and this claim
             return json.loads(done.read_text())
         summary = _train(job)
         atomic_write_json(done, summary)
