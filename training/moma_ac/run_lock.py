@@ -42,7 +42,11 @@ class RunLock:
 
     def __init__(self, run_dir: str | os.PathLike):
         self.path = Path(run_dir) / LOCK_FILE
-        self.held = False
+        self._key: str | None = None  # the resolved lock file while held (a later chdir cannot change it)
+
+    @property
+    def held(self) -> bool:
+        return self._key is not None
 
     def acquire(self) -> "RunLock":
         if self.held:
@@ -69,14 +73,13 @@ class RunLock:
             os.pwrite(fd, (json.dumps(me) + "\n").encode(), 0)
             _held[key] = [fd, 0]
         _held[key][1] += 1
-        self.held = True
+        self._key = key
         return self
 
     def release(self) -> None:
         if not self.held:
             return
-        self.held = False
-        key = str(self.path.resolve())
+        key, self._key = self._key, None
         _held[key][1] -= 1
         if _held[key][1] == 0:
             os.close(_held.pop(key)[0])  # closing the last descriptor drops the flock
