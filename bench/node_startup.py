@@ -21,7 +21,7 @@ import resource, sys
 {extra}
 import numpy as np
 import moma_agents.policy_node
-from moma_ac import bundle
+from moma_ac.deploy import bundle
 agent = bundle.load_agent(sys.argv[1], 0)
 agent.step(np.zeros(agent.input_obs_dim, np.float32), np.full(agent.omega_dim, 0.5, np.float32))
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)

@@ -36,7 +36,7 @@ def main() -> None:
     a = p.parse_args()
     import torch
 
-    from moma_ac import bundle
+    from moma_ac.deploy import bundle
     torch.set_num_threads(1)  # as in the policy node
     agent = bundle.load_agent(a.bundle, 0)
     obs = np.random.default_rng(0).normal(size=agent.input_obs_dim).astype(np.float32)
@@ -45,8 +45,8 @@ def main() -> None:
     import shutil
     import tempfile
 
-    from moma_ac.onnx_agent import OnnxAgent
-    from moma_ac.onnx_export import export_bundle
+    from moma_ac.deploy.onnx_agent import OnnxAgent
+    from moma_ac.core.onnx_export import export_bundle
     tmp = Path(tempfile.mkdtemp()) / "bundle"
     shutil.copytree(a.bundle, tmp)
     entry = export_bundle(tmp)[0]

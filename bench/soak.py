@@ -23,8 +23,9 @@ import torch
 from std_msgs.msg import Float32MultiArray
 from tqdm import tqdm
 
-from moma_ac import bundle as bundles, testbed
-from moma_ac.networks import MultiHeadActor
+from moma_ac.deploy import bundle as bundles
+from moma_ac.core import testbed
+from moma_ac.core.networks import MultiHeadActor
 from moma_common import graph
 from moma_common.weights import messages
 from moma_interfaces.msg import PolicyWeights

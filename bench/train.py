@@ -27,9 +27,9 @@ def main() -> None:
     args = p.parse_args()
     import torch
 
-    from moma_ac.algos import make_config
-    from moma_ac.evaluation import evaluate
-    from moma_ac.training import RunConfig, Trainer, actor_policy
+    from moma_ac.core.algos import make_config
+    from moma_ac.core.evaluation import evaluate
+    from moma_ac.core.training import RunConfig, Trainer, actor_policy
 
     torch.set_num_threads(args.threads)
     for precision in args.precisions:
@@ -66,8 +66,8 @@ def main() -> None:
               f"{n / ts:.2f} episodes/s)", flush=True)
     import functools
 
-    from moma_ac import bundle
-    from moma_ac.evaluation import bundle_team_policy
+    from moma_ac.deploy import bundle
+    from moma_ac.core.evaluation import bundle_team_policy
     with tempfile.TemporaryDirectory() as tmp:  # workers rebuild the policy from a bundle of the same weights
         bundle.export(trainer.algo.actor, trainer.spec, f"{tmp}/b", algorithm="moma-td3", steps=0, seed=0)
         t = time.perf_counter()

@@ -26,7 +26,7 @@ def synthetic_update(agents: int, obs: int, act: int, d: int, precision: str, **
     import torch
     from types import SimpleNamespace
 
-    from moma_ac.algos import make_algo, make_config
+    from moma_ac.core.algos import make_algo, make_config
     torch.manual_seed(0)
     algo = make_algo("moma-td3", SimpleNamespace(obs_dim=obs, act_dims=(act,) * agents, n_objectives=d),
                      make_config("moma-td3", update_precision=precision, **options),

@@ -51,11 +51,11 @@ def main() -> None:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     import torch
 
-    from moma_ac import testbed
+    from moma_ac.core import testbed
     from moma_ac.cli.export import load_run
-    from moma_ac.errors import MomaError
-    from moma_ac.networks import VectorCritics
-    from moma_ac.training import actor_policy
+    from moma_ac.util.errors import MomaError
+    from moma_ac.core.networks import VectorCritics
+    from moma_ac.core.training import actor_policy
 
     torch.set_num_threads(1)
     try:

@@ -15,8 +15,8 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float32MultiArray, String
 from std_srvs.srv import SetBool
 
-from moma_ac import bundle as bundles
-from moma_ac.plotting import plot_front
+from moma_ac.deploy import bundle as bundles
+from moma_ac.util.plotting import plot_front
 from moma_common import graph
 
 path, per_omega, steps, png = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]

@@ -33,7 +33,7 @@ def outline(marker) -> np.ndarray:
 
 
 def draw(msg, out: str) -> None:
-    from moma_ac.plotting import pyplot, save
+    from moma_ac.util.plotting import pyplot, save
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.2), dpi=120)
     body = [m for m in msg.markers if m.scale.x < 5]  # the floor is drawn as the ground line

@@ -51,7 +51,7 @@ def print_scores(omegas: np.ndarray, episodes: list[list[np.ndarray]], gammas: l
 
 def alone(policy, task: str, omega: np.ndarray, seed: int, max_steps: int) -> np.ndarray:
     """One episode played by itself (batch of one, as a policy node acts): its [T, d] rewards."""
-    from moma_ac import testbed
+    from moma_ac.core import testbed
 
     env = testbed.make(task, max_episode_steps=max_steps)
     obs, done, rewards = env.reset_arrays(seed=seed).astype(np.float32), False, []
@@ -64,7 +64,7 @@ def alone(policy, task: str, omega: np.ndarray, seed: int, max_steps: int) -> np
 
 def batched(policy, task: str, omegas: np.ndarray, seeds: list[int], max_steps: int):
     """Every (omega, seed) episode stepped together, in evaluate()'s order: lengths [W, E], returns [W, E, d]."""
-    from moma_ac.evaluation import EnvPool, run_episodes
+    from moma_ac.core.evaluation import EnvPool, run_episodes
 
     jobs = [(k, s) for k in range(len(omegas)) for s in seeds]
     lengths = np.zeros(len(jobs), dtype=np.int64)
@@ -95,9 +95,10 @@ def main() -> None:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `| head` ends it quietly, like any Unix filter
     import torch
 
-    from moma_ac import bundle, testbed
-    from moma_ac.errors import MomaError
-    from moma_ac.evaluation import bundle_team_policy
+    from moma_ac.deploy import bundle
+    from moma_ac.core import testbed
+    from moma_ac.util.errors import MomaError
+    from moma_ac.core.evaluation import bundle_team_policy
 
     torch.set_num_threads(1)
     try:

@@ -17,13 +17,13 @@ import sys
 def main(argv=None) -> int:
     import torch
 
-    from moma_ac import bundle
+    from moma_ac.deploy import bundle
     from moma_ac.cli.common import add_dataclass_flags
-    from moma_ac.distill import DistillConfig, actor_from_team, by_source, candidate_map
-    from moma_ac.errors import MomaError
-    from moma_ac.evaluation import EVAL_SEED, EnvPool, evaluate
-    from moma_ac.metrics import summary_line
-    from moma_ac.training import actor_policy
+    from moma_ac.studies.distill import DistillConfig, actor_from_team, by_source, candidate_map
+    from moma_ac.util.errors import MomaError
+    from moma_ac.core.evaluation import EVAL_SEED, EnvPool, evaluate
+    from moma_ac.core.metrics import summary_line
+    from moma_ac.core.training import actor_policy
 
     p = argparse.ArgumentParser(prog="gpi_bound", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bundle", nargs="+")

@@ -43,9 +43,10 @@ def main() -> None:
     signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     import torch
 
-    from moma_ac import bundle, metrics
-    from moma_ac.errors import MomaError
-    from moma_ac.evaluation import EVAL_SEED, evaluate
+    from moma_ac.deploy import bundle
+    from moma_ac.core import metrics
+    from moma_ac.util.errors import MomaError
+    from moma_ac.core.evaluation import EVAL_SEED, evaluate
 
     torch.set_num_threads(a.threads)
     try:

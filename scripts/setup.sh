@@ -31,7 +31,7 @@ if ! command -v chromium >/dev/null; then
       || { apt-get update -q >>/tmp/moma-apt.log 2>&1 && apt-get install -y -q chromium >>/tmp/moma-apt.log 2>&1; }; } \
       || { echo "[setup] error: apt-get install chromium failed (see /tmp/moma-apt.log)" >&2; exit 1; }
   else
-    echo "[setup] warning: no chromium on PATH: tests/test_dashboard.py needs it (apt-get install chromium)" >&2
+    echo "[setup] warning: no chromium on PATH: tests/ros/moma_bringup/test_dashboard.py needs it (apt-get install chromium)" >&2
   fi
 fi
 # ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH

@@ -6,6 +6,8 @@ import pytest
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
+# the suite's helpers (tests/helpers: the ROS graph builder, background jobs, ...) import by their module names
+sys.path.insert(0, str(Path(__file__).resolve().parent / "helpers"))
 BIN = Path(sys.executable).parent
 # The in-process tests use small networks, which a second thread does not speed up; and OpenMP's
 # spinning threads make a 2-thread update ~100x slower when the other core is busy (measured).
@@ -13,7 +15,7 @@ torch.set_num_threads(1)
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "background(*names): the test checks these jobs of tests/background.py")
+    config.addinivalue_line("markers", "background(*names): the test checks these jobs of tests/helpers/background.py")
 
 
 def pytest_collection_modifyitems(items):
@@ -23,7 +25,7 @@ def pytest_collection_modifyitems(items):
 
 
 def pytest_collection_finish(session):
-    """Start the long jobs that the selected tests check, in the background (tests/background.py)."""
+    """Start the long jobs that the selected tests check, in the background (tests/helpers/background.py)."""
     import background
     if session.config.option.collectonly:
         return
@@ -49,15 +51,15 @@ def run_cli(*args, timeout=300, **kw):
 
 @pytest.fixture(scope="session")
 def cheetah_spec():
-    from moma_ac import testbed
+    from moma_ac.core import testbed
     return testbed.task_spec("HalfCheetah-2x3")
 
 
 @pytest.fixture
 def actor_and_bundle(tmp_path, cheetah_spec):
     """A randomly initialised actor for HalfCheetah-2x3 and its exported bundle."""
-    from moma_ac import bundle
-    from moma_ac.networks import MultiHeadActor
+    from moma_ac.deploy import bundle
+    from moma_ac.core.networks import MultiHeadActor
     torch.manual_seed(3)
     s = cheetah_spec
     actor = MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64))
@@ -68,8 +70,8 @@ def actor_and_bundle(tmp_path, cheetah_spec):
 @pytest.fixture
 def second_bundle(tmp_path, cheetah_spec):
     """Another HalfCheetah-2x3 bundle (other weights, same spec): what a hot swap switches to."""
-    from moma_ac import bundle
-    from moma_ac.networks import MultiHeadActor
+    from moma_ac.deploy import bundle
+    from moma_ac.core.networks import MultiHeadActor
     torch.manual_seed(11)
     s = cheetah_spec
     return bundle.export(MultiHeadActor(s.obs_dim, s.act_dims, s.n_objectives, (64, 64)), s,
@@ -80,8 +82,9 @@ def offline_returns(bundle_path, omega, seeds, steps, task="HalfCheetah-2x3"):
     """moma_ac evaluation of a bundle, one episode at a time, each action by the nodes' own step."""
     import numpy as np
 
-    from moma_ac import bundle, testbed
-    from moma_ac.evaluation import run_episodes
+    from moma_ac.deploy import bundle
+    from moma_ac.core import testbed
+    from moma_ac.core.evaluation import run_episodes
     torch.set_num_threads(1)
     policy = bundle.team_policy(bundle.load_team(bundle_path), per_message=True)
     out = []

@@ -6,9 +6,9 @@ import argparse
 import shutil
 from pathlib import Path
 
-from .. import capsule
-from ..errors import MomaError
-from ..run_lock import RunInUse
+from moma_ac.studies import capsule
+from moma_ac.util.errors import MomaError
+from moma_ac.util.run_lock import RunInUse
 
 
 def main(argv=None) -> int:
@@ -62,7 +62,7 @@ def main(argv=None) -> int:
 
 
 def cli() -> None:
-    from .common import run_cli
+    from moma_ac.cli.common import run_cli
     run_cli("moma-capsule", main)
 
 

@@ -9,7 +9,7 @@ import sys
 import textwrap
 from typing import Callable
 
-from ..errors import MomaError
+from moma_ac.util.errors import MomaError
 
 
 def field_docs(cls) -> dict[str, str]:

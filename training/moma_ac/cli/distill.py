@@ -1,5 +1,5 @@
 """moma-distill: GPI distillation of a bundle: at every omega the actor is taught the best behaviour its own
-coverage set offers there (moma_ac.distill), then the new bundle is evaluated with moma-eval's protocol and
+coverage set offers there (moma_ac.studies.distill), then the new bundle is evaluated with moma-eval's protocol and
 written with the teacher's training card, a distillation section and the per-omega plot of both."""
 from __future__ import annotations
 
@@ -7,12 +7,13 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from .. import bundle, testbed
-from ..device import cpu_capability
-from ..distill import DistillConfig, actor_from_team, distill, settings_record
-from ..errors import MomaError
-from ..metrics import NAMES, summary_line
-from .common import add_dataclass_flags, run_cli
+from moma_ac.deploy import bundle
+from moma_ac.core import testbed
+from moma_ac.core.device import cpu_capability
+from moma_ac.studies.distill import DistillConfig, actor_from_team, distill, settings_record
+from moma_ac.util.errors import MomaError
+from moma_ac.core.metrics import NAMES, summary_line
+from moma_ac.cli.common import add_dataclass_flags, run_cli
 
 PROTOCOL = {"eval_weights": 100, "eval_utility_weights": 50, "eval_episodes": 5}
 
@@ -33,10 +34,10 @@ def main(argv=None) -> int:
         raise MomaError("--out must not be a teacher bundle (the card and the plot compare with it)")
     import torch
 
-    from ..evaluation import EVAL_SEED, evaluate, evaluation_record
-    from ..io import atomic_write_json, atomic_write_text, ensure_writable_dir
-    from ..training import actor_policy
-    from .export import write_bundle_evaluation
+    from moma_ac.core.evaluation import EVAL_SEED, evaluate, evaluation_record
+    from moma_ac.util.io import atomic_write_json, atomic_write_text, ensure_writable_dir
+    from moma_ac.core.training import actor_policy
+    from moma_ac.cli.export import write_bundle_evaluation
     torch.set_num_threads(args.threads)
     teams = [bundle.load_team(b) for b in args.bundle]
     manifest = teams[0][0].manifest
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
 
 def card(teachers: list[Path], args, cfg: DistillConfig, log: list[dict], before: list[dict], after: dict) -> str:
     """The first teacher's TRAINING.md (up to its paragraph on its own metrics), then how this bundle was distilled."""
-    from ..card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
+    from moma_ac.studies.card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
 
     teacher = teachers[0]
     path = teacher / "TRAINING.md"

@@ -5,16 +5,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .. import bundle
-from ..device import cpu_capability
-from ..errors import MomaError
-from ..evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
-from ..metrics import summary_line
-from ..io import atomic_write_json
-from ..plotting import plot_front
-from ..training import actor_policy
-from .common import run_cli
-from .export import load_run_actor
+from moma_ac.deploy import bundle
+from moma_ac.core.device import cpu_capability
+from moma_ac.util.errors import MomaError
+from moma_ac.core.evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
+from moma_ac.core.metrics import summary_line
+from moma_ac.util.io import atomic_write_json
+from moma_ac.util.plotting import plot_front
+from moma_ac.core.training import actor_policy
+from moma_ac.cli.common import run_cli
+from moma_ac.cli.export import load_run_actor
 
 
 def main(argv=None) -> int:
@@ -76,9 +76,9 @@ def main(argv=None) -> int:
 
 
 def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> None:
-    from ..card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
-    from ..io import atomic_write_text
-    from .export import write_bundle_evaluation
+    from moma_ac.studies.card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
+    from moma_ac.util.io import atomic_write_text
+    from moma_ac.cli.export import write_bundle_evaluation
 
     manifest = bundle.read_manifest(target)
     metrics = {**met, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,

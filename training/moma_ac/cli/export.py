@@ -5,11 +5,12 @@ import argparse
 import json
 from pathlib import Path
 
-from .. import bundle, checkpoint, testbed
-from ..errors import MomaError
-from ..io import atomic_write_json
-from ..algos import config_from_record, make_algo
-from ..metrics import NAMES, summary_line
+from moma_ac.deploy import bundle
+from moma_ac.core import checkpoint, testbed
+from moma_ac.util.errors import MomaError
+from moma_ac.util.io import atomic_write_json
+from moma_ac.core.algos import config_from_record, make_algo
+from moma_ac.core.metrics import NAMES, summary_line
 
 
 def load_run(run_dir: Path):
@@ -37,7 +38,7 @@ def write_bundle_evaluation(out: Path, task_id: str, objectives, metrics: dict, 
     another policy's per-omega returns drawn beside, plotting.plot_per_omega)."""
     import numpy as np
 
-    from ..plotting import plot_front, plot_per_omega
+    from moma_ac.util.plotting import plot_front, plot_per_omega
     atomic_write_json(out / "metrics.json", {**metrics, "task_id": task_id, **record})
     plot_front(np.asarray(record["returns"]), np.asarray(record["front"]), objectives, out / "front.png", title=title)
     plot_per_omega(np.asarray(record["utility_weights"]), np.asarray(record["utility_returns"]), objectives,
@@ -62,7 +63,7 @@ def main(argv=None) -> int:
     if last:
         metrics.update(step=last["step"], eval_weights=cfg["run"]["eval_weights"],
                        eval_utility_weights=cfg["run"].get("utility_weights", 50), eval_episodes=cfg["run"]["eval_episodes"])
-    from ..io import ensure_writable_dir
+    from moma_ac.util.io import ensure_writable_dir
     ensure_writable_dir(Path(args.out).resolve().parent)
     front = last.get("front", [])
     run = cfg["run"]
@@ -76,8 +77,8 @@ def main(argv=None) -> int:
     if args.evaluate:
         import torch
 
-        from ..evaluation import EVAL_SEED, evaluate, evaluation_record
-        from ..training import actor_policy
+        from moma_ac.core.evaluation import EVAL_SEED, evaluate, evaluation_record
+        from moma_ac.core.training import actor_policy
         torch.set_num_threads(1)  # what `moma-eval --threads 1` reproduces bit for bit
         cs = evaluate(actor_policy(actor), spec.task_id, 100, 5, seed=EVAL_SEED)
         metrics = {**cs.metrics(), "step": state["step"], "eval_weights": 100, "eval_utility_weights": 50,
@@ -86,8 +87,8 @@ def main(argv=None) -> int:
         front = record["front"]
     out = bundle.export(actor, spec, args.out, algorithm=cfg["run"]["algo"], steps=state["step"],
                         seed=cfg["run"]["seed"], config=cfg["algo_config"], metrics=metrics, front=front)
-    from ..card import training_card
-    from ..io import atomic_write_text
+    from moma_ac.studies.card import training_card
+    from moma_ac.util.io import atomic_write_text
     atomic_write_text(out / "TRAINING.md", training_card(cfg, state.get("rows", []), metrics, args.out, args.run,
                                                           plots=record is not None))
     if record is not None:
@@ -95,7 +96,7 @@ def main(argv=None) -> int:
                                 title=f"{spec.task_id} {cfg['run']['algo']} bundle, step {state['step']}")
         print(f"{'evaluated' if args.evaluate else 'recorded the run evaluation at this step'}: {summary_line(metrics)}")
     if args.onnx:
-        from ..onnx_export import export_bundle
+        from moma_ac.core.onnx_export import export_bundle
         files = export_bundle(out)
         print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']})")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
 
 
 def cli() -> None:
-    from .common import run_cli
+    from moma_ac.cli.common import run_cli
     run_cli("moma-export", main)
 
 

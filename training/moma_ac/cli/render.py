@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..errors import MomaError
-from .common import run_cli
+from moma_ac.util.errors import MomaError
+from moma_ac.cli.common import run_cli
 
 
 def parse_omega(text: str) -> list[float]:
@@ -28,8 +28,8 @@ def main(argv=None) -> int:
     for name in ("steps", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise MomaError(f"--{name} must be > 0")
-    from ..preferences import validate
-    from ..render import bundle_policy, rollout_frames, side_by_side_gif
+    from moma_ac.deploy.omega import validate
+    from moma_ac.studies.render import bundle_policy, rollout_frames, side_by_side_gif
 
     manifest, policy = bundle_policy(args.bundle)
     task_id, objectives = manifest["task_id"], tuple(manifest["objectives"])

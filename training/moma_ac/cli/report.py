@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..report import write_report
-from ..statistics import BOOTSTRAP_REPS
-from .common import run_cli
+from moma_ac.studies.report import write_report
+from moma_ac.studies.statistics import BOOTSTRAP_REPS
+from moma_ac.cli.common import run_cli
 
 
 def main(argv=None) -> int:

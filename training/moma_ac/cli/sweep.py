@@ -4,14 +4,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
-from ..errors import MomaError
-from ..io import atomic_write_json, ensure_writable_dir
-from ..metrics import summary_line
-from ..sweep import IN_USE, describe, jobs_for, run_sweep
-from ..testbed import check_task_id
-from ..training import RunConfig
-from .common import add_dataclass_flags, algo_overrides, run_cli
+from moma_ac.core.algos import ALGOS, OUTER_LOOP, check_algo, make_config
+from moma_ac.util.errors import MomaError
+from moma_ac.util.io import atomic_write_json, ensure_writable_dir
+from moma_ac.core.metrics import summary_line
+from moma_ac.studies.sweep import IN_USE, describe, jobs_for, run_sweep
+from moma_ac.core.testbed import check_task_id
+from moma_ac.core.training import RunConfig
+from moma_ac.cli.common import add_dataclass_flags, algo_overrides, run_cli
 
 
 RUN_FLAGS_SET_BY_THE_SWEEP = ("task", "algo", "seed", "out")  # one per run: from --tasks, --algos, --seeds, --out

@@ -4,11 +4,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from ..algos import ALGOS, OUTER_LOOP, check_algo, make_config
-from ..outer_loop import train_outer_loop
-from ..metrics import summary_line
-from ..training import RunConfig, Trainer
-from .common import add_dataclass_flags, algo_overrides, run_cli
+from moma_ac.core.algos import ALGOS, OUTER_LOOP, check_algo, make_config
+from moma_ac.studies.outer_loop import train_outer_loop
+from moma_ac.core.metrics import summary_line
+from moma_ac.core.training import RunConfig, Trainer
+from moma_ac.cli.common import add_dataclass_flags, algo_overrides, run_cli
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,10 +26,10 @@ from std_msgs.msg import Float32MultiArray, Float64MultiArray, String
 
 from moma_interfaces.msg import AgentAction, AgentObservation, PolicyWeights
 
-from moma_ac import bundle as bundles
-from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationDecoder, to_float64_field
-from moma_ac.preferences import check_region, check_region_bounds, validate
+from moma_ac.deploy import bundle as bundles
+from moma_ac.util.errors import MomaError
+from moma_ac.deploy.joint_state import ObservationDecoder, to_float64_field
+from moma_ac.deploy.omega import check_region, check_region_bounds, validate
 from moma_common import graph
 from moma_common.diagnostics import ERROR, STALE, WARN, Counters, diagnostic_array
 from moma_common.parameters import declare
@@ -203,7 +203,7 @@ class PolicyNode(LifecycleNode):
         """(padded clipped observation, omega) -> action, by the configured backend."""
         if self.backend == "numpy":
             return policy.step
-        from moma_ac.onnx_agent import OnnxAgent
+        from moma_ac.deploy.onnx_agent import OnnxAgent
         entry = policy.manifest["agents"][self.index].get("onnx")
         if entry is None:
             raise MomaError(f"bundle {str(path)!r} has no ONNX files (moma-export --onnx)")
@@ -341,7 +341,7 @@ class PolicyNode(LifecycleNode):
         reader never sees a manifest without its file."""
         import json
 
-        from moma_ac.io import atomic_write_bytes, atomic_write_text
+        from moma_ac.util.io import atomic_write_bytes, atomic_write_text
         try:
             cache = Path(self.weights_cache)
             cache.mkdir(parents=True, exist_ok=True)

@@ -3,4 +3,4 @@ from moma_common.testing import run_repo_tests
 
 
 def test_moma_agents_suite():
-    run_repo_tests("tests/test_robustness.py", "tests/test_joint_state.py", "tests/test_onnx.py")
+    run_repo_tests("tests/ros/moma_agents/test_robustness.py", "tests/deploy/test_joint_state.py", "tests/core/test_onnx.py")

@@ -12,7 +12,7 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from moma_ac import bundle as bundles
+from moma_ac.deploy import bundle as bundles
 from moma_bringup import defaults
 from moma_common import graph
 

@@ -31,8 +31,8 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from std_msgs.msg import Float32MultiArray, String
 
-from moma_ac import bundle as bundles
-from moma_ac.errors import MomaError
+from moma_ac.deploy import bundle as bundles
+from moma_ac.util.errors import MomaError
 from moma_common import graph
 from moma_interfaces.msg import AgentAction, ObjectiveVector
 

@@ -66,7 +66,7 @@ def run_ramp(args, target: np.ndarray) -> int:
     from rclpy.duration import Duration
     from rclpy.executors import SingleThreadedExecutor
 
-    from moma_ac.preferences import ramp
+    from moma_ac.deploy.omega import ramp
 
     rclpy.init()
     node = rclpy.create_node("moma_pref")

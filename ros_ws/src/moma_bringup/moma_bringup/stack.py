@@ -21,9 +21,9 @@ import sys
 import threading
 import time
 
-from moma_ac import bundle as bundles
-from moma_ac.child_process import dies_with_this_process
-from moma_ac.errors import MomaError
+from moma_ac.deploy import bundle as bundles
+from moma_ac.util.child_process import dies_with_this_process
+from moma_ac.util.errors import MomaError
 from moma_bringup import defaults
 from moma_bringup.lifecycle import Driver
 from moma_common import graph

@@ -3,4 +3,4 @@ from moma_common.testing import run_repo_tests
 
 
 def test_moma_bringup_suite():
-    run_repo_tests("tests/test_user_path.py", "tests/test_record.py", "tests/test_demo.py")
+    run_repo_tests("tests/ros/moma_bringup/test_user_path.py", "tests/ros/moma_bringup/test_record.py", "tests/ros/moma_bringup/test_demo.py")

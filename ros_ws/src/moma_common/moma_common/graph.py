@@ -137,7 +137,7 @@ WORLD_FRAME = "odom"  # MuJoCo's world frame: fixed and inertial, REP-105's odom
 
 
 def marker(k: int, shape, frame_id: str = WORLD_FRAME):
-    """A visualization_msgs/Marker for a moma_ac.scene.Shape (pose filled in per step by the sim)."""
+    """A visualization_msgs/Marker for a moma_ac.deploy.scene.Shape (pose filled in per step by the sim)."""
     from visualization_msgs.msg import Marker
 
     kind = {"box": Marker.CUBE, "sphere": Marker.SPHERE, "cylinder": Marker.CYLINDER}[shape.kind]

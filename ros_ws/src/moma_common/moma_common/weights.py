@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from moma_ac import bundle as bundles
+from moma_ac.deploy import bundle as bundles
 
 
 def messages(bundle: str | Path) -> list:

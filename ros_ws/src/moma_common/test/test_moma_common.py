@@ -3,4 +3,4 @@ from moma_common.testing import run_repo_tests
 
 
 def test_moma_common_suite():
-    run_repo_tests("tests/test_ros_names.py", "tests/test_ros_diagnostics.py")
+    run_repo_tests("tests/ros/moma_common/test_ros_names.py", "tests/ros/moma_common/test_ros_diagnostics.py")

@@ -1,4 +1,4 @@
-"""sim_node: steps a MOMA-MuJoCo task (moma_ac.testbed) and talks to one policy node per agent.
+"""sim_node: steps a MOMA-MuJoCo task (moma_ac.core.testbed) and talks to one policy node per agent.
 
 lockstep: publish every agent's observation (moma_interfaces/AgentObservation: stamp = sim time; sim_run = this
 process's run id, so that agents tell a restarted sim's stamps from a dead one's late messages), wait until each
@@ -40,10 +40,11 @@ from visualization_msgs.msg import MarkerArray
 from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
 from std_srvs.srv import SetBool, Trigger
 
-from moma_ac import bundle as bundles, scene, testbed
-from moma_ac.errors import MomaError
-from moma_ac.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
-from moma_ac.preferences import validate
+from moma_ac.deploy import bundle as bundles, scene
+from moma_ac.core import testbed
+from moma_ac.util.errors import MomaError
+from moma_ac.deploy.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
+from moma_ac.deploy.omega import validate
 from moma_common import graph
 from moma_common.diagnostics import ERROR, WARN, WINDOW_S, Counters, diagnostic_array
 from moma_common.parameters import declare

@@ -3,4 +3,4 @@ from moma_common.testing import run_repo_tests
 
 
 def test_moma_sim_suite():
-    run_repo_tests("tests/test_ros_graph.py", "tests/test_ros_visuals.py", "tests/test_ros_faults.py")
+    run_repo_tests("tests/ros/moma_sim/test_ros_graph.py", "tests/ros/moma_sim/test_ros_visuals.py", "tests/ros/moma_sim/test_ros_faults.py")

@@ -10,8 +10,8 @@ from pathlib import Path
 
 from std_msgs.msg import String
 
-from moma_ac import bundle as bundles
-from moma_ac.errors import MomaError
+from moma_ac.deploy import bundle as bundles
+from moma_ac.util.errors import MomaError
 from moma_common import graph
 
 

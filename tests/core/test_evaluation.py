@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+
+from moma_ac.core import metrics
+from moma_ac.core.evaluation import evaluate
+from moma_ac.deploy.omega import equally_spaced
+
+
+class CountingPolicy:
+    """Deterministic numpy policy that records every omega it is asked about."""
+
+    def __init__(self):
+        self.calls, self.first_batch = 0, None
+
+    def __call__(self, obs, w):
+        self.calls += 1
+        if self.first_batch is None:
+            self.first_batch = w.copy()
+        return np.tanh(obs[:, :, :3] * (w[:, :1, None] - 0.5))
+
+
+def test_protocol_counts_and_one_call_per_step():
+    pol = CountingPolicy()
+    cs = evaluate(pol, "HalfCheetah-2x3", n_weights=7, episodes_per_weight=3, max_episode_steps=25, n_utility_weights=0)
+    assert cs.weights.shape == (7, 2) and cs.episode_returns.shape == (7, 3, 2) and cs.returns.shape == (7, 2)
+    assert len(pol.first_batch) == 21  # all 21 episodes in one batch
+    assert len(np.unique(pol.first_batch, axis=0)) == 7
+    assert pol.calls == 25  # one batched call per step, not per episode
+    np.testing.assert_allclose(cs.returns, cs.episode_returns.mean(1))
+    assert len(cs.front) >= 1 and set(map(tuple, cs.front)) <= set(map(tuple, cs.returns))
+
+
+def test_batched_equals_one_at_a_time():
+    a = evaluate(CountingPolicy(), "Hopper-3x1", n_weights=4, episodes_per_weight=2, max_episode_steps=40)
+    b = evaluate(CountingPolicy(), "Hopper-3x1", n_weights=4, episodes_per_weight=2, max_episode_steps=40,
+                 batch_size=1)
+    np.testing.assert_array_equal(a.episode_returns, b.episode_returns)
+
+
+def test_episodes_use_distinct_start_states():
+    cs = evaluate(CountingPolicy(), "HalfCheetah-2x3", n_weights=1, episodes_per_weight=3, max_episode_steps=10)
+    assert len(np.unique(cs.episode_returns[0], axis=0)) == 3
+
+
+def test_parallel_workers_give_the_same_coverage_set(actor_and_bundle):
+    import functools
+
+    from moma_ac.core.evaluation import bundle_team_policy
+    _, path = actor_and_bundle
+    import torch
+    kw = dict(n_weights=4, episodes_per_weight=2, max_episode_steps=30)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # workers run 1 thread each
+    try:
+        one = evaluate(bundle_team_policy(str(path)), "HalfCheetah-2x3", **kw)
+    finally:
+        torch.set_num_threads(threads)
+    factory = functools.partial(bundle_team_policy, str(path))
+    two = evaluate(None, "HalfCheetah-2x3", workers=2, policy_factory=factory, **kw)
+    again = evaluate(None, "HalfCheetah-2x3", workers=2, policy_factory=factory, **kw)
+    np.testing.assert_array_equal(two.episode_returns, again.episode_returns)  # deterministic per setting
+    # a different batch split changes float32 round-off only (seen: 1.5e-7 relative after 30 steps)
+    np.testing.assert_allclose(two.episode_returns, one.episode_returns, rtol=1e-5)
+
+
+def test_eum_set_is_the_policy_conditioned_on_each_of_50_omegas():
+    """The paper's EUM: the returns at the 50 utility omegas are the policy's own returns when conditioned on
+    each (same start states as the coverage set), not front points; eu_cs takes the best front point instead."""
+    kw = dict(episodes_per_weight=2, max_episode_steps=20)
+    pol = CountingPolicy()
+    cs = evaluate(pol, "HalfCheetah-2x3", n_weights=100, **kw)
+    np.testing.assert_array_equal(cs.utility_weights, equally_spaced(50, 2))
+    alone = evaluate(CountingPolicy(), "HalfCheetah-2x3", n_weights=50, n_utility_weights=0, **kw)
+    np.testing.assert_array_equal(cs.utility_returns, alone.returns)  # the policy is row-wise: batching is exact
+    # 100 and 50 equally spaced omegas share only the extremes: 48 omegas x 2 episodes are evaluated apart
+    assert pol.calls == 2 * 20 and len(np.unique(cs.utility_weights[1:-1, 0])) == 48
+    m = cs.metrics()
+    w, v = cs.utility_weights, cs.utility_returns
+    assert m["eum"] == pytest.approx(np.mean([w[i] @ v[i] for i in range(50)]), rel=1e-12)
+    assert m["eu_cs"] == pytest.approx(np.mean([(cs.front @ w[i]).max() for i in range(50)]), rel=1e-12)
+    assert m["consistency"] == pytest.approx(m["eum"] / m["eu_cs"], rel=1e-12)
+    assert set(m) == set(metrics.NAMES)
+
+
+def test_eum_reuses_coverage_episodes_only_for_identical_omegas():
+    pol = CountingPolicy()
+    cs = evaluate(pol, "Hopper-3x1", n_weights=50, episodes_per_weight=2, max_episode_steps=15)
+    assert pol.calls == 15  # the 50 utility omegas are the coverage omegas: nothing evaluated twice
+    np.testing.assert_array_equal(cs.utility_returns, cs.returns)

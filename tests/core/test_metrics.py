@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+from moma_ac.core import metrics
+from moma_ac.deploy.omega import equally_spaced, sample_simplex, validate
+from moma_ac.util.errors import MomaError
+
+
+def test_pareto_front_drops_dominated_and_duplicates():
+    pts = np.array([[1, 5], [2, 2], [1, 5], [0, 6], [1, 4], [3, 0]], float)
+    front = metrics.pareto_front(pts)
+    assert sorted(map(tuple, front)) == [(0, 6), (1, 5), (2, 2), (3, 0)]
+
+
+def test_single_point_metrics():
+    front = np.array([[3.0, 5.0]])
+    assert metrics.expected_utility(front) == pytest.approx(4.0)  # mean of 3t + 5(1-t) over symmetric t
+    assert metrics.hypervolume(front) == pytest.approx(1003.0 * 1005.0)
+    assert metrics.cardinality(front) == 1
+    assert metrics.sparsity(front) == 0.0
+
+
+def test_hypervolume_two_points_by_hand():
+    # boxes from (-1000,-1000): 1000x1000 and 500x1500, overlap 500x1000
+    front = np.array([[0.0, 0.0], [-500.0, 500.0]])
+    assert metrics.hypervolume(front) == pytest.approx(1.25e6)
+
+
+def test_hypervolume_ignores_points_beyond_reference():
+    assert metrics.hypervolume(np.array([[0.0, -1500.0]])) == 0.0
+    assert metrics.hypervolume(np.array([[0.0, 0.0], [5000.0, -1200.0]])) == pytest.approx(1e6)
+
+
+def test_hypervolume_three_objectives():
+    front = np.array([[0.0, 0.0, 0.0], [100.0, -500.0, -500.0]])
+    assert metrics.hypervolume(front) == pytest.approx(1e9 + 1100 * 500 * 500 - 1000 * 500 * 500)
+
+
+def test_eum_takes_best_point_per_weight():
+    front = np.array([[10.0, 0.0], [0.0, 10.0]])
+    w = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    assert metrics.expected_utility(front, weights=w) == pytest.approx((10 + 5 + 10) / 3)
+
+
+def test_sparsity_by_hand():
+    front = np.array([[0.0, 10.0], [5.0, 5.0], [10.0, 0.0]])
+    assert metrics.sparsity(front) == pytest.approx((25 + 25 + 25 + 25) / 2)
+
+
+def test_all_metrics_on_dominated_input():
+    w = equally_spaced(50, 2)
+    m = metrics.all_metrics(np.array([[0.0, 0.0], [-1.0, -1.0], [0.0, 0.0]]), w, np.zeros((50, 2)))
+    assert m["cardinality"] == 1 and m["hv"] == pytest.approx(1e6)
+
+
+def test_paper_eum_is_the_conditioned_policys_own_utility_not_the_best_front_point():
+    """A team that gives (10, 0) at every omega except omega = (0, 1), where it gives (0, 10): its front offers
+    every omega its best point (EU_cs), but the paper's EUM scores what each omega actually got."""
+    w = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    got = np.array([[10.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    assert metrics.eum(w, got) == pytest.approx((10 + 5 + 10) / 3)
+    ignores_omega = np.array([[10.0, 0.0]] * 3)  # same point whatever omega says
+    assert metrics.eum(w, ignores_omega) == pytest.approx((10 + 5 + 0) / 3)
+    front = np.array([[10.0, 0.0], [0.0, 10.0]])
+    m = metrics.all_metrics(front, w, ignores_omega)
+    assert m["eu_cs"] == pytest.approx((10 + 5 + 10) / 3) and m["eum"] == pytest.approx(5.0)
+    assert m["consistency"] == pytest.approx(5.0 / (25 / 3))
+    with pytest.raises(ValueError, match="same shape"):
+        metrics.eum(w, got[:2])
+
+
+def test_consistency_of_zero_eu_cs_is_nan():
+    assert np.isnan(metrics.consistency(1.0, 0.0))
+
+
+def test_summary_line_names_every_metric():
+    line = metrics.summary_line({k: 1.0 for k in metrics.NAMES} | {"cardinality": 3})
+    assert [part.split("=")[0] for part in line.split()] == list(metrics.NAMES)
+
+
+def test_equally_spaced_weights():
+    w = equally_spaced(100, 2)
+    assert w.shape == (100, 2) and np.allclose(w.sum(1), 1)
+    assert tuple(w[0]) == (1.0, 0.0) and tuple(w[-1]) == (0.0, 1.0)
+    assert np.allclose(np.diff(w[:, 0]), -1 / 99)
+    w3 = equally_spaced(100, 3)
+    assert w3.shape == (100, 3) and np.allclose(w3.sum(1), 1) and (w3 >= 0).all()
+    assert len(np.unique(np.round(w3, 6), axis=0)) == 100
+
+
+def test_sample_simplex_uniform():
+    w = sample_simplex(np.random.default_rng(0), 3, size=20000)
+    assert np.allclose(w.sum(1), 1, atol=1e-5) and (w >= 0).all()
+    assert np.allclose(w.mean(0), 1 / 3, atol=0.01)  # Dirichlet(1): each component mean 1/d
+
+
+@pytest.mark.parametrize("bad,msg", [([1.0], "expected 2"), ([np.nan, 1], "NaN"), ([np.inf, 1], "inf"),
+                                     ([-0.1, 1.1], "negative"), ([0, 0], "zero")])
+def test_preference_validation(bad, msg):
+    with pytest.raises(MomaError, match=msg):
+        validate(bad, 2)
+
+
+def test_preference_normalised():
+    assert np.allclose(validate([2, 6], 2), [0.25, 0.75])

@@ -1,0 +1,155 @@
+"""moma-dashboard over a running graph, seen in a real headless Chromium (Debian's, driven by Playwright):
+the page loads and draws the bundle's front, moving the omega slider (or clicking the simplex picker) changes
+the omega the agents act with, read back from their own actions; bad input and foreign origins are refused."""
+import json
+import shutil
+import time
+import urllib.error
+import urllib.request
+
+import numpy as np
+import pytest
+import torch
+from playwright.sync_api import sync_playwright
+
+from conftest import BIN, REPO
+from ros_graph import policy_cmd, sim_cmd
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+# headless as root on a closed network: no sandbox, no GPU, no background connections (see the env notes)
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+SHIPPED = REPO / "bundles" / "HalfCheetah-2x3"
+
+
+def start_dashboard(procs, bundle) -> str:
+    procs.start("dashboard", [str(BIN / "moma-dashboard"), "--bundle", str(bundle), "--port", "0"])
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # its first line names the URL (port 0: any free port)
+        for line in procs.log("dashboard").splitlines():
+            if line.startswith("moma-dashboard: http://"):
+                return line.split()[1]
+        assert procs.procs["dashboard"].poll() is None, procs.log("dashboard")
+        time.sleep(0.1)
+    raise AssertionError("the dashboard printed no URL: " + procs.log("dashboard"))
+
+
+def get_state(url: str) -> dict:
+    with urllib.request.urlopen(url + "state", timeout=10) as r:
+        return json.loads(r.read())
+
+
+def post(url: str, body, headers=None) -> tuple[int, dict]:
+    req = urllib.request.Request(url + "preference", data=json.dumps(body).encode(), method="POST",
+                                 headers={"Content-Type": "application/json", **(headers or {})})
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, json.loads(e.read())
+
+
+def wait(predicate, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+
+
+def acting_with(lis, n_agents: int, omega) -> bool:
+    """Every agent's latest action carries omega (float32, as the agents publish it)."""
+    want = np.float32(omega)
+    return all(lis.actions[i] and np.allclose(lis.actions[i][-1][1], want, atol=1e-6) for i in range(n_agents))
+
+
+def browser_page(p):
+    browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    return browser, browser.new_page(viewport={"width": 1280, "height": 860})
+
+
+def test_dashboard_page_shows_the_front_and_its_slider_moves_the_agents(ros, tmp_path):
+    procs, lis = ros
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=200, preference=[0.5, 0.5]))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(SHIPPED, i))
+    url = start_dashboard(procs, SHIPPED)
+    wait(lambda: len(get_state(url)["episodes"]) >= 1 and all(a["omega"] for a in get_state(url)["agents"]), 90,
+         "an episode and both agents' omega on the dashboard")
+    front = json.loads((SHIPPED / "manifest.json").read_text())["front"]
+    with sync_playwright() as p:
+        browser, page = browser_page(p)
+        try:
+            page.goto(url)
+            page.wait_for_function("document.getElementById('front').data && "
+                                   "document.getElementById('front').data.length === 4", timeout=30_000)
+            assert page.evaluate("document.getElementById('front').data[1].x.length") == len(front)
+            assert page.locator("#title").inner_text() == "MOMA dashboard: HalfCheetah-2x3 (/moma)"
+            page.locator("#omega-slider").fill("0.8")  # a user dragging the slider to 0.8 and letting go
+            lis.wait_for(lambda: acting_with(lis, 2, [0.8, 0.2]), 30, "both agents acting with omega [0.8, 0.2]")
+            page.wait_for_function("document.querySelector('#agent-1 .omega').textContent === '[0.800, 0.200]'",
+                                   timeout=10_000)
+            assert page.locator("#active").inner_text() == "[0.800, 0.200]"
+            # the newest episode row is one the agents ran with the slider's omega (the screenshot shows it)
+            page.wait_for_function("document.querySelector('#episodes tbody tr td:nth-child(2)').textContent"
+                                   " === '[0.80, 0.20]'", timeout=60_000)
+            shot = tmp_path / "dashboard.png"
+            page.screenshot(path=str(shot), full_page=True)
+        finally:
+            browser.close()
+    assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and shot.stat().st_size > 30_000
+
+
+def test_dashboard_refuses_bad_omegas_and_foreign_origins(ros, actor_and_bundle):
+    procs, lis = ros
+    _, path = actor_and_bundle
+    procs.start("sim", sim_cmd(episodes=0, max_episode_steps=100000, preference=[0.3, 0.7]))
+    for i in range(2):
+        procs.start(f"agent_{i}", policy_cmd(path, i))
+    url = start_dashboard(procs, path)
+    lis.wait_for(lambda: acting_with(lis, 2, [0.3, 0.7]), 60, "the agents on the start-up omega")
+    wait(lambda: get_state(url)["preference_subscribers"] >= 1, 30, "the dashboard matched with the sim")
+    assert post(url, {"omega": "0.5"})[0] == 400 and post(url, {"omega": [0.5]})[0] == 400
+    assert post(url, {"omega": [0.5, float("nan")]})[0] == 400 and post(url, {"omega": [0.5, None]})[0] == 400
+    # a cross-site page's script, and a page reaching us by a rebound DNS name: refused before anything is published
+    assert post(url, {"omega": [0.9, 0.1]}, {"Origin": "http://evil.example"})[0] == 403
+    port = url.rsplit(":", 1)[1].strip("/")
+    assert post(url, {"omega": [0.9, 0.1]}, {"Host": f"evil.example:{port}"})[0] == 403
+    # well-formed but outside the simplex: published, and refused by the sim (its owner) as from any publisher
+    code, body = post(url, {"omega": [-1.0, 2.0]})
+    assert code == 200 and body["published"] == [-1.0, 2.0]
+    lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_preferences") == "1", 20, "the sim's refusal")
+    assert acting_with(lis, 2, [0.3, 0.7]) and get_state(url)["active_preference"] == pytest.approx([0.3, 0.7])
+    assert post(url, {"omega": [0.6, 0.4]})[0] == 200
+    lis.wait_for(lambda: acting_with(lis, 2, [0.6, 0.4]), 30, "the agents on the dashboard's omega")
+
+
+def test_dashboard_simplex_picker_for_three_objectives(ros3, tmp_path):
+    from moma_ac.deploy import bundle
+    from moma_ac.core import testbed
+    from moma_ac.core.networks import MultiHeadActor
+    procs, lis = ros3
+    spec = testbed.task_spec("Hopper-3x1-3obj")
+    torch.manual_seed(0)
+    path = bundle.export(MultiHeadActor(spec.obs_dim, spec.act_dims, 3, (32,)), spec, tmp_path / "bundle3",
+                         algorithm="moma-td3", steps=0, seed=0)
+    procs.start("sim", sim_cmd(task="Hopper-3x1-3obj", episodes=0, max_episode_steps=100000))
+    for i in range(3):
+        procs.start(f"agent_{i}", policy_cmd(path, i, task="Hopper-3x1-3obj"))
+    url = start_dashboard(procs, path)
+    third = [1 / 3] * 3
+    lis.wait_for(lambda: acting_with(lis, 3, third), 60, "the agents on the default omega")
+    with sync_playwright() as p:
+        browser, page = browser_page(p)
+        try:
+            page.goto(url)
+            page.wait_for_function("document.getElementById('front').data !== undefined", timeout=30_000)
+            assert page.locator("#omega-slider").is_hidden() and page.locator("#simplex").is_visible()
+            box = page.locator("#simplex").bounding_box()
+            # the bottom-left corner of the triangle (viewBox 260x230: vertex (10, 218)) is the second objective
+            page.mouse.click(box["x"] + 14 * box["width"] / 260, box["y"] + 216 * box["height"] / 230)
+            lis.wait_for(lambda: all(lis.actions[i] and lis.actions[i][-1][1][1] > 0.95 for i in range(3)), 30,
+                         "the agents on an omega near the second objective's vertex")
+        finally:
+            browser.close()

@@ -1,0 +1,101 @@
+"""Multi-objective performance indicators on a coverage set (all objectives maximised).
+
+Pure functions of arrays; caveats:
+- `hypervolume` only counts points that dominate the reference point; pymoo works on
+  minimisation, so we negate. Exact for any number of objectives (pymoo's HV indicator).
+- `sparsity` follows the MORL convention (Xu et al. 2020): mean squared gap between
+  neighbours after sorting each objective; 0 for fronts with fewer than two points.
+- `eum` is the paper's EUM: (1/n) sum_i omega_i . V^{pi(., omega_i)}, the utility of the policy
+  *conditioned on* each of n = 50 equally spaced omegas (its own return there, not the best on the front).
+- `expected_utility` is the coverage set's expected utility EU_cs (morl-baselines' `expected_utility`):
+  the mean over the same omegas of the best omega . v on the front. The front comes from the 100
+  coverage-set omegas, the EUM returns from the 50 others, so EUM can exceed EU_cs slightly (it cannot
+  when the 50 returns are front candidates too).
+- `consistency` = EUM / EU_cs: the share of what its own coverage set offers that the conditioned policy
+  delivers at each omega (1.0: every omega gets the best front point for itself).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from moma_ac.deploy.omega import equally_spaced
+
+HV_REFERENCE = -1000.0
+UTILITY_WEIGHTS = 50  # the paper's n in EUM (and the omegas EU_cs averages over)
+NAMES = ("eum", "eu_cs", "consistency", "hv", "cardinality", "sparsity")  # every place that shows metrics
+
+
+def pareto_front(points: np.ndarray) -> np.ndarray:
+    """Undominated rows of points [n, d] (maximisation), duplicates kept once, input order kept."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2:
+        raise ValueError(f"points must be [n, d], got shape {pts.shape}")
+    _, first = np.unique(pts, axis=0, return_index=True)
+    pts = pts[np.sort(first)]
+    geq = (pts[None, :, :] >= pts[:, None, :]).all(-1)  # geq[i, j]: j weakly dominates i
+    gt = (pts[None, :, :] > pts[:, None, :]).any(-1)
+    dominated = (geq & gt).any(1)
+    return pts[~dominated]
+
+
+def eum(weights: np.ndarray, returns: np.ndarray) -> float:
+    """The paper's EUM: mean over i of weights[i] . returns[i], where returns[i] is the mean return of the
+    policy conditioned on weights[i] (linear utility U(v, w) = w . v)."""
+    weights, returns = np.asarray(weights, dtype=np.float64), np.asarray(returns, dtype=np.float64)
+    if weights.shape != returns.shape or weights.ndim != 2 or len(weights) == 0:
+        raise ValueError(f"eum needs weights and returns of the same shape [n >= 1, d], got {weights.shape}, {returns.shape}")
+    return float(np.einsum("nd,nd->n", weights, returns).mean())
+
+
+def expected_utility(front: np.ndarray, weights: np.ndarray | None = None, n_weights: int = UTILITY_WEIGHTS) -> float:
+    """EU_cs: mean over weights of max_v w . v on the front (the coverage set's expected utility)."""
+    front = np.asarray(front, dtype=np.float64)
+    if weights is None:
+        weights = equally_spaced(n_weights, front.shape[1])
+    return float((np.asarray(weights) @ front.T).max(axis=1).mean())
+
+
+def hypervolume(front: np.ndarray, ref_point: np.ndarray | float = HV_REFERENCE) -> float:
+    from pymoo.indicators.hv import HV
+
+    front = np.asarray(front, dtype=np.float64)
+    ref = np.broadcast_to(np.asarray(ref_point, dtype=np.float64), (front.shape[1],))
+    inside = front[(front > ref).all(axis=1)]
+    if len(inside) == 0:
+        return 0.0
+    return float(HV(ref_point=-ref)(-inside))
+
+
+def cardinality(front: np.ndarray) -> int:
+    return int(len(pareto_front(front))) if len(front) else 0
+
+
+def sparsity(front: np.ndarray) -> float:
+    front = np.asarray(front, dtype=np.float64)
+    if len(front) < 2:
+        return 0.0
+    gaps = np.diff(np.sort(front, axis=0), axis=0)
+    return float((gaps ** 2).sum() / (len(front) - 1))
+
+
+def consistency(eum_value: float, eu_cs: float) -> float:
+    """EUM / EU_cs (nan when EU_cs is 0: the ratio says nothing then)."""
+    return float(eum_value / eu_cs) if eu_cs != 0 else float("nan")
+
+
+def all_metrics(front: np.ndarray, utility_weights: np.ndarray, utility_returns: np.ndarray) -> dict[str, float]:
+    """Every metric of NAMES. front: the coverage set (dominated rows are dropped here); utility_weights /
+    utility_returns: the EUM omegas and the conditioned policy's mean return at each (EU_cs uses the same omegas)."""
+    front = pareto_front(front)
+    if len(utility_weights) == 0:  # no EUM set (e.g. one outer-loop member at its own fixed omega)
+        u, cs = float("nan"), expected_utility(front)
+    else:
+        u, cs = eum(utility_weights, utility_returns), expected_utility(front, weights=utility_weights)
+    return {"eum": u, "eu_cs": cs, "consistency": consistency(u, cs), "hv": hypervolume(front),
+            "cardinality": cardinality(front), "sparsity": sparsity(front)}
+
+
+def summary_line(m: dict) -> str:
+    """One line with every metric, the names as stored (for the CLIs' output)."""
+    return (f"eum={m['eum']:.2f} eu_cs={m['eu_cs']:.2f} consistency={m['consistency']:.3f} hv={m['hv']:.4g} "
+            f"cardinality={m['cardinality']} sparsity={m['sparsity']:.4g}")

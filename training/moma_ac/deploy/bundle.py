@@ -1,0 +1,300 @@
+"""Policy bundles: the only thing training hands to deployment.
+
+A directory: manifest.json + agent_<i>.safetensors (trunk + head i only). `load_agent(bundle, i)`
+reads the manifest and agent i's file and nothing else, verifies all of it, and returns a policy
+callable (obs_i, omega) -> action_i. Every failure is a BundleError naming the problem.
+
+Loading needs numpy and safetensors, not torch: a host that only runs policy nodes (numpy or onnxruntime
+backend) does without it. Torch is imported where it is used: writing a bundle, the batched `AgentPolicy.__call__`
+(evaluation), the ONNX export.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from safetensors.numpy import load as st_load
+
+from moma_ac.util.errors import MomaError
+from moma_ac.util.io import atomic_write_json, new_temp_dir, replace_dir
+from moma_ac.deploy.taskspec import AgentSpec, TaskSpec
+
+FORMAT = "moma-policy-bundle"
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+
+
+class BundleError(MomaError):
+    pass
+
+
+def _clip_to_json(clip):
+    return [[None if not np.isfinite(lo) else lo, None if not np.isfinite(hi) else hi] for lo, hi in clip]
+
+
+def _clip_from_json(clip):
+    return tuple((-np.inf if lo is None else float(lo), np.inf if hi is None else float(hi)) for lo, hi in clip)
+
+
+def sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
+           config: dict | None = None, metrics: dict | None = None, front: list | None = None) -> Path:
+    """Write a bundle atomically (temp dir + rename). `actor`: anything with `agent_modules(i)` and
+    `hidden` (MultiHeadActor, IND's IndependentActors). Returns its path."""
+    from safetensors.torch import save as st_save
+
+    out = Path(out)
+    tmp = new_temp_dir(out)
+    agents = []
+    for i, a in enumerate(spec.agents):
+        trunk_i, head_i = actor.agent_modules(i)
+        trunk = {f"trunk.{k}": v.detach().cpu().clone().contiguous() for k, v in trunk_i.state_dict().items()}
+        head = {f"head.{k}": v.detach().cpu().clone().contiguous() for k, v in head_i.state_dict().items()}
+        data = st_save({**trunk, **head}, metadata={"agent": str(i), "task_id": spec.task_id})
+        fname = f"agent_{i}.safetensors"
+        (tmp / fname).write_bytes(data)
+        agents.append({
+            "index": i, "name": a.name, "actuated_joints": list(a.actuated_joints),
+            "observation": [list(p) for p in a.observation], "observation_clip": _clip_to_json(a.clip),
+            "obs_dim": a.obs_dim, "act_dim": a.act_dim, "weights": fname, "sha256": sha256(data),
+        })
+    manifest = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "task_id": spec.task_id, "algorithm": algorithm,
+        "objectives": list(spec.objectives), "omega_dim": spec.n_objectives, "control_dt": spec.control_dt,
+        "network": {"input_obs_dim": spec.obs_dim, "hidden": list(actor.hidden), "activation": "relu",
+                    "output": "tanh"},
+        "agents": agents,
+        "training": {"steps": int(steps), "seed": int(seed), "config": config or {}},
+        "metrics": metrics or {}, "front": front or [],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    atomic_write_json(tmp / MANIFEST, manifest)
+    replace_dir(tmp, out)
+    return out
+
+
+def record_metrics(bundle: str | Path, metrics: dict, front: list) -> None:
+    """Replace the metrics and front recorded in a bundle's manifest (atomically; the weights and their
+    sha256 are untouched)."""
+    m = read_manifest(bundle)
+    m.update(metrics=metrics, front=front)
+    atomic_write_json(Path(bundle) / MANIFEST, m)
+
+
+def read_manifest(bundle: str | Path) -> dict:
+    path = Path(bundle) / MANIFEST
+    if not Path(bundle).is_dir():
+        raise BundleError(f"bundle {str(bundle)!r} is not a directory")
+    if not path.is_file():
+        raise BundleError(f"bundle {str(bundle)!r} has no {MANIFEST}")
+    return parse_manifest(path.read_bytes(), str(path))
+
+
+def parse_manifest(text: bytes | str, where: str) -> dict:
+    """A manifest's JSON checked (format, version, fields); `where` names it in errors (a path, a topic)."""
+    try:
+        m = json.loads(text)
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise BundleError(f"{where}: not valid JSON ({e})") from None
+    if not isinstance(m, dict) or m.get("format") != FORMAT:
+        raise BundleError(f"{where}: not a {FORMAT} manifest")
+    if m.get("format_version") != FORMAT_VERSION:
+        raise BundleError(f"{where}: format_version {m.get('format_version')!r} is not supported (expected {FORMAT_VERSION})")
+    need = ("task_id", "algorithm", "objectives", "omega_dim", "network", "agents")
+    missing = [k for k in need if k not in m]
+    if missing:
+        raise BundleError(f"{where}: missing fields {', '.join(missing)}")
+    if not isinstance(m["agents"], list) or len(m["objectives"]) != m["omega_dim"]:
+        raise BundleError(f"{where}: inconsistent agents/objectives/omega_dim")
+    return m
+
+
+@dataclass
+class AgentPolicy:
+    """Agent i's decentralised policy: its observation and omega in, its torques out. The layers are numpy
+    arrays (step() needs nothing else); `trunk` and `head`, the torch modules, are built on first use."""
+
+    manifest: dict
+    index: int
+    spec: AgentSpec
+    layers: tuple = field(repr=False, compare=False)  # ((W [out, in], b [out]) float32): the trunk's Linears, the head
+    _step_inputs: tuple | None = field(default=None, repr=False, compare=False)  # built by the first step()
+    _modules: tuple | None = field(default=None, repr=False, compare=False)  # (trunk, head), built on first use
+
+    @property
+    def trunk(self):
+        return self._torch_modules()[0]
+
+    @property
+    def head(self):
+        return self._torch_modules()[1]
+
+    def _torch_modules(self):
+        if self._modules is None:
+            import torch
+            from moma_ac.core.networks import load_linears, mlp_trunk
+
+            trunk = mlp_trunk(self.layers[0][0].shape[1], tuple(w.shape[0] for w, _ in self.layers[:-1]))
+            head = torch.nn.Linear(self.layers[-1][0].shape[1], self.layers[-1][0].shape[0])
+            load_linears([*list(trunk)[::2], head], self.layers)
+            self._modules = (trunk.eval(), head.eval())
+        return self._modules
+
+    @property
+    def input_obs_dim(self) -> int:
+        return int(self.manifest["network"]["input_obs_dim"])
+
+    @property
+    def omega_dim(self) -> int:
+        return int(self.manifest["omega_dim"])
+
+    def torch_forward(self, obs, w):
+        """[B, input_obs_dim] and [B, d] torch tensors -> [B, act_dim]: networks.agent_action."""
+        from moma_ac.core.networks import agent_action
+
+        return agent_action(self.trunk, self.head, obs, w)
+
+    def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
+        """The node's per-message hot path: one padded float32 observation [input_obs_dim] and omega [d]
+        already validated (ObservationDecoder, preferences.validate) -> action [act_dim] float32.
+
+        The same layers as agent_action (x W^T + b, ReLU, ..., tanh), in numpy on preallocated float32
+        buffers: equal to __call__ up to float32 round-off (tested), not bit for bit (another BLAS). Why
+        not torch: between two messages the other processes evict this one's caches, and torch's
+        per-op dispatch is costly cold: with the caches flushed between calls the torch module path takes
+        ~250 us and this one ~50 us (warm ~70 / ~20 us; bench/policy_step.py)."""
+        if self._step_inputs is None:
+            self._step_inputs = self._step_plan()
+        x, hidden, (head_weight_t, head_bias, head_buf) = self._step_inputs
+        x[: self.input_obs_dim] = obs_padded
+        x[self.input_obs_dim:] = omega_f32
+        h = x
+        for weight_t, bias, buf in hidden:
+            np.matmul(h, weight_t, out=buf)
+            buf += bias
+            np.maximum(buf, 0.0, out=buf)
+            h = buf
+        np.matmul(h, head_weight_t, out=head_buf)
+        head_buf += head_bias
+        return np.tanh(head_buf)  # a new array: an answer is not overwritten by the next step
+
+    def _step_plan(self):
+        """(input row, [(W^T, b, out buffer)] of the trunk's Linear layers, the same for the head), float32."""
+        def layer(w, b):
+            return np.ascontiguousarray(w.T), b.copy(), np.zeros(w.shape[0], dtype=np.float32)
+        hidden = [layer(w, b) for w, b in self.layers[:-1]]
+        return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(*self.layers[-1])
+
+    def __call__(self, obs_i, omega) -> np.ndarray:
+        """obs_i [obs_dim] or [B, obs_dim] (own size or padded), omega [d] or [B, d] -> action [.., act_dim]."""
+        obs = np.asarray(obs_i, dtype=np.float32)
+        w = np.asarray(omega, dtype=np.float32)
+        single = obs.ndim == 1
+        obs, w = np.atleast_2d(obs), np.atleast_2d(w)
+        if obs.shape[1] not in (self.spec.obs_dim, self.input_obs_dim):
+            raise MomaError(f"agent {self.index} observation has {obs.shape[1]} values, expected {self.spec.obs_dim}")
+        if w.shape[1] != self.omega_dim:
+            raise MomaError(f"omega has {w.shape[1]} values, expected {self.omega_dim}")
+        if obs.shape[1] < self.input_obs_dim:
+            obs = np.pad(obs, ((0, 0), (0, self.input_obs_dim - obs.shape[1])))
+        if w.shape[0] != obs.shape[0]:
+            w = np.broadcast_to(w, (obs.shape[0], w.shape[1]))
+        import torch
+
+        with torch.no_grad():
+            a = self.torch_forward(torch.from_numpy(np.ascontiguousarray(obs)),
+                                   torch.from_numpy(np.ascontiguousarray(w))).numpy()
+        return a[0] if single else a
+
+
+def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> AgentPolicy:
+    """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only)."""
+    m = read_manifest(bundle)
+    entry = agent_entry(m, index, task_id)
+    path = Path(bundle) / str(entry.get("weights", ""))
+    if not path.is_file():
+        raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
+    return agent_from_bytes(m, index, path.read_bytes(), path.name)
+
+
+def agent_entry(m: dict, index: int, task_id: str | None = None) -> dict:
+    """The manifest's entry of agent `index`, checked against the task and the index."""
+    if task_id is not None and m["task_id"] != task_id:
+        raise BundleError(f"bundle was trained for task {m['task_id']!r}, not {task_id!r}")
+    if not isinstance(index, int) or not 0 <= index < len(m["agents"]):
+        raise BundleError(f"bundle has agents 0..{len(m['agents']) - 1}; agent index {index!r} does not exist")
+    entry = m["agents"][index]
+    if entry.get("index") != index:
+        raise BundleError(f"manifest entry {index} is labelled agent {entry.get('index')!r}: mismatched agent index")
+    return entry
+
+
+def agent_from_bytes(m: dict, index: int, data: bytes, name: str) -> AgentPolicy:
+    """Agent `index` of manifest `m` from its safetensors bytes (a file's, or a message's): sha256, format and
+    every shape checked; `name` labels errors."""
+    entry = agent_entry(m, index)
+    if sha256(data) != entry.get("sha256"):
+        raise BundleError(f"{name}: sha256 does not match the manifest (file changed or corrupt)")
+    try:
+        tensors = st_load(data)
+    except Exception as e:  # safetensors raises several error types for bad headers/data
+        raise BundleError(f"{name}: not a valid safetensors file ({e})") from None
+    net = m["network"]
+    hidden = tuple(int(h) for h in net["hidden"])
+    obs_in, d = int(net["input_obs_dim"]), int(m["omega_dim"])
+    spec = AgentSpec(entry["name"], tuple(entry["actuated_joints"]), tuple(tuple(p) for p in entry["observation"]),
+                     _clip_from_json(entry["observation_clip"]))
+    layers = _network_layers(tensors, (obs_in + d, *hidden, int(entry["act_dim"])), name)
+    if spec.obs_dim > obs_in or spec.act_dim != len(spec.actuated_joints):
+        raise BundleError(f"manifest agent {index}: observation/action sizes are inconsistent")
+    return AgentPolicy(m, index, spec, layers)
+
+
+def _network_layers(tensors: dict, dims: tuple[int, ...], name: str) -> tuple:
+    """((W, b) float32 per Linear layer: trunk.0, trunk.2, ..., head) of an agent file, checked against the
+    manifest's network dims (input, hidden..., actions) as strictly as torch's load_state_dict(strict=True)."""
+    layer_names = [f"trunk.{2 * k}" for k in range(len(dims) - 2)] + ["head"]  # networks.mlp_trunk's indices
+    shapes = {}
+    for k, layer in enumerate(layer_names):
+        shapes[f"{layer}.weight"], shapes[f"{layer}.bias"] = (dims[k + 1], dims[k]), (dims[k + 1],)
+    missing, unexpected = sorted(shapes.keys() - tensors.keys()), sorted(tensors.keys() - shapes.keys())
+    wrong = [f"{key} has shape {list(tensors[key].shape)}, the network needs {list(shape)}"
+             for key, shape in shapes.items() if key in tensors and tensors[key].shape != shape]
+    problem = (f"missing {', '.join(missing)}" if missing else f"unexpected {', '.join(unexpected)}" if unexpected
+               else wrong[0] if wrong else "")
+    if problem:
+        raise BundleError(f"{name}: weights do not match the manifest's network ({problem})")
+    return tuple((np.ascontiguousarray(tensors[f"{layer}.weight"], dtype=np.float32),
+                  np.ascontiguousarray(tensors[f"{layer}.bias"], dtype=np.float32)) for layer in layer_names)
+
+
+def load_team(bundle: str | Path) -> list[AgentPolicy]:
+    m = read_manifest(bundle)
+    return [load_agent(bundle, i) for i in range(len(m["agents"]))]
+
+
+def team_policy(agents: list[AgentPolicy], per_message: bool = False):
+    """Evaluation policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d].
+
+    per_message: each row through AgentPolicy.step, one agent at a time: exactly what the policy nodes
+    compute (the ROS parity test's offline side), instead of one batched torch call per agent."""
+    act_dim = max(a.spec.act_dim for a in agents)
+
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        out = np.zeros((obs.shape[0], len(agents), act_dim), dtype=np.float32)
+        w32 = np.asarray(w, dtype=np.float32)
+        for i, agent in enumerate(agents):
+            if per_message:
+                for b in range(obs.shape[0]):
+                    out[b, i, : agent.spec.act_dim] = agent.step(obs[b, i, : agent.input_obs_dim], w32[b])
+            else:
+                out[:, i, : agent.spec.act_dim] = agent(obs[:, i], w)
+        return out
+    return policy
