@@ -52,7 +52,7 @@ def main() -> None:
     import torch
 
     from moma_ac.core import testbed
-    from moma_ac.cli.export import load_run
+    from moma_ac.core.runs import load_run
     from moma_ac.util.errors import MomaError
     from moma_ac.core.networks import VectorCritics
     from moma_ac.core.training import actor_policy

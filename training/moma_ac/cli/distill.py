@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     from moma_ac.core.evaluation import EVAL_SEED, evaluate, evaluation_record
     from moma_ac.util.io import atomic_write_json, atomic_write_text, ensure_writable_dir
     from moma_ac.core.training import actor_policy
-    from moma_ac.cli.export import write_bundle_evaluation
+    from moma_ac.core.runs import write_bundle_evaluation
     torch.set_num_threads(args.threads)
     teams = [bundle.load_team(b) for b in args.bundle]
     manifest = teams[0][0].manifest

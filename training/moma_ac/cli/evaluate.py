@@ -14,7 +14,7 @@ from moma_ac.util.io import atomic_write_json
 from moma_ac.util.plotting import plot_front
 from moma_ac.core.training import actor_policy
 from moma_ac.cli.common import run_cli
-from moma_ac.cli.export import load_run_actor
+from moma_ac.core.runs import load_run_actor
 
 
 def main(argv=None) -> int:
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
 def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> None:
     from moma_ac.studies.card import BUNDLE_PARAGRAPH, bundle_metrics_paragraph
     from moma_ac.util.io import atomic_write_text
-    from moma_ac.cli.export import write_bundle_evaluation
+    from moma_ac.core.runs import write_bundle_evaluation
 
     manifest = bundle.read_manifest(target)
     metrics = {**met, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,

@@ -8,7 +8,7 @@ from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json
 from moma_ac.studies.overestimation import describe, study
 from moma_ac.cli.common import run_cli
-from moma_ac.cli.export import load_run
+from moma_ac.core.runs import load_run
 
 
 def main(argv=None) -> int:
