@@ -263,6 +263,7 @@ def make(task_id: str, seed: int | None = None, max_episode_steps: int = 1000, r
 
 
 def task_spec(task_id: str) -> TaskSpec:
+    """The TaskSpec of a task id (agents, observations, clips, padded sizes), as bundles store it."""
     env = make(task_id)
     spec = env.spec
     env.close()

@@ -34,6 +34,8 @@ PROGRESS_EVERY_S = 5.0
 
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
+    """What one run trains on and how it is evaluated and saved (moma-train's flags; config.json's "run")."""
+
     task: str = "HalfCheetah-2x3"
     """task id (see moma_ac.core.testbed.TASKS)"""
     algo: str = "moma-td3"
@@ -111,6 +113,10 @@ def write_metrics(run_dir: Path, rows: list[dict]) -> None:
 
 
 class Trainer:
+    """One training run: `Trainer(RunConfig(...), TD3Config(...)).train()` trains, evaluates every
+    `eval_every_episodes`, checkpoints every `checkpoint_every` steps and writes the run directory
+    (config.json, metrics.csv/json, checkpoint/); `resume=True` continues from its checkpoint."""
+
     def __init__(self, run: RunConfig, algo_config=None, resume: bool = False,
                  progress: bool = True, on_eval: Callable[[dict], None] | None = None,
                  fixed_omega: np.ndarray | None = None):

@@ -30,6 +30,9 @@ class AgentSpec:
 
 @dataclass(frozen=True)
 class TaskSpec:
+    """A task as its team sees it: objectives, one AgentSpec per agent, the padded observation and action sizes
+    of the shared actor, the control period and the episode cap."""
+
     task_id: str
     objectives: tuple[str, ...]
     agents: tuple[AgentSpec, ...]

@@ -8,6 +8,8 @@ from moma_ac.core.algos.moma_td3 import MOMATD3, TD3Config
 
 @dataclass(frozen=True, kw_only=True)
 class DDPGConfig(TD3Config):
+    """MOMA-DDPG: TD3Config without target smoothing, with one critic and an actor update every step."""
+
     policy_noise: float = 0.0
     """no target-policy smoothing in DDPG"""
     policy_frequency: int = 1

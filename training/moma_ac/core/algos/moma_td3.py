@@ -28,6 +28,8 @@ RELABEL_PRIORS = ("training", "uniform")
 
 @dataclass(frozen=True, kw_only=True)
 class TD3Config:
+    """MOMA-TD3's hyperparameters, all in one place (moma-train's flags; config.json's "algo_config")."""
+
     learning_rate: float = 3e-4
     """Adam step size for actor and critics"""
     gamma: float = 0.99
