@@ -12,8 +12,11 @@ from conftest import run_cli
 TASK = "HalfCheetah-2x3"
 # final eum / hv per seed: moma-td3 clearly above ind-td3 on eum, below it on hv; ddpg level on eum
 FINAL = {"moma-td3": {"eum": [2000.0, 2100.0, 1900.0, 2050.0, 1950.0], "hv": [2.0e6, 2.1e6, 1.9e6, 2.05e6, 1.95e6]},
-         "ind-td3": {"eum": [1100.0, 1200.0, 1000.0], "hv": [3.0e6, 3.1e6, 2.9e6]},
+         "ind-td3": {"eum": [1100.0, 1200.0, 1000.0, 1150.0, 1050.0], "hv": [3.0e6, 3.1e6, 2.9e6, 3.05e6, 2.95e6]},
          "moma-ddpg": {"eum": [1900.0, 2150.0, 1900.0], "hv": [1.0e6, 1.2e6, 1.1e6]}}
+
+
+DDPG_SEED_ERRORS = [0.5, 0.2, 20.0]
 
 
 def write_runs(root, errors_mean):
@@ -28,15 +31,18 @@ def write_runs(root, errors_mean):
             (d / "metrics.json").write_text(json.dumps(rows))
             (d / "done.json").write_text("{}")
             if algo in errors_mean:
-                e = np.random.default_rng(seed).normal(errors_mean[algo], 5.0, 100)
+                mean = errors_mean[algo][seed] if isinstance(errors_mean[algo], list) else errors_mean[algo]
+                e = np.random.default_rng(seed).normal(mean, 5.0, 100)
                 (d / "overestimation.json").write_text(json.dumps({"errors": e.tolist()}))
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("study")
-    write_runs(root, {"moma-td3": -3.0, "moma-ddpg": -1.0})  # both conservative: ddpg's claim fails
-    for seed in range(2):  # a named variant of moma-td3 (moma-sweep --name): its study records the algorithm
+    # td3 conservative in every seed; ddpg optimistic in pooled samples (one seed far above 0, two near it), which
+    # a test of the pooled samples as if independent calls significant and a test over seeds does not
+    write_runs(root, {"moma-td3": -3.0, "moma-ddpg": DDPG_SEED_ERRORS})
+    for seed in range(3):  # a named variant of moma-td3 (moma-sweep --name): its study records the algorithm
         d = root / TASK / "moma-td3-shipped" / f"seed_{seed}"
         d.mkdir(parents=True)
         (d / "metrics.json").write_text(json.dumps([{"step": 2000, "episode": 2, "eum": 1500.0 + seed, "eu_cs": 1600.0,
@@ -63,32 +69,56 @@ def test_verdicts_follow_the_data(report):
     assert c["moma-td3 > moma-ddpg on hv"]["verdict"] == "holds"
     assert not any("outer-td3" in k for k in c)  # no runs of it: no claim tested
     assert c["moma-td3: utility error conservative (mean error < 0)"]["verdict"] == "holds"
-    assert c["moma-ddpg: utility error optimistic (mean error > 0)"]["verdict"] == "does not hold"
+    ddpg = c["moma-ddpg: utility error optimistic (mean error > 0)"]
+    assert ddpg["verdict"] == "does not hold" and float(ddpg["within_seed_p"]) < 1e-6  # pooled: "significant"
     shipped = c["moma-td3-shipped: utility error conservative (mean error < 0)"]  # in moma-td3's direction
-    assert shipped["verdict"] == "holds" and shipped["seeds"] == "2" and shipped["n"] == "200"
+    assert shipped["verdict"] == "holds" and shipped["seeds"] == "3" and shipped["n_within_seed"] == "300"
+
+
+def test_utility_error_is_tested_over_seeds(report):
+    """Each seed's mean error is one sample: the t-test and the bootstrap interval are over the seed means."""
+    ddpg = claims(report)["moma-ddpg: utility error optimistic (mean error > 0)"]
+    seed_means = [np.random.default_rng(s).normal(m, 5.0, 100).mean() for s, m in enumerate(DDPG_SEED_ERRORS)]
+    assert float(ddpg["p_over_seeds"]) == pytest.approx(stats.ttest_1samp(seed_means, 0.0, alternative="greater").pvalue)
+    assert float(ddpg["mean"]) == pytest.approx(np.mean(seed_means))
+    assert min(seed_means) <= float(ddpg["ci_low"]) < float(ddpg["ci_high"]) <= max(seed_means)
+    assert "as if independent" in (report / "report.md").read_text()
 
 
 def test_statistics_equal_their_definitions(report):
     c = claims(report)["moma-td3 > ind-td3 on eum"]
     a, b = FINAL["moma-td3"]["eum"], FINAL["ind-td3"]["eum"]
     assert float(c["welch_p"]) == pytest.approx(stats.ttest_ind(a, b, equal_var=False).pvalue)
-    pooled = np.sqrt((4 * np.var(a, ddof=1) + 2 * np.var(b, ddof=1)) / 6)
-    assert float(c["hedges_g"]) == pytest.approx((np.mean(a) - np.mean(b)) / pooled * (1 - 3 / (4 * 8 - 9)))
+    pooled = np.sqrt((4 * np.var(a, ddof=1) + 4 * np.var(b, ddof=1)) / 8)
+    assert float(c["hedges_g"]) == pytest.approx((np.mean(a) - np.mean(b)) / pooled * (1 - 3 / (4 * 10 - 9)))
     assert float(c["iqm_a"]) == pytest.approx(stats.trim_mean(a, 0.25))  # 5 seeds: one trimmed each side
-    assert float(c["iqm_b"]) == pytest.approx(np.mean(b))  # 3 seeds: nothing trimmed
+    assert float(c["iqm_b"]) == pytest.approx(stats.trim_mean(b, 0.25))
     assert float(c["iqm_a_low"]) <= float(c["iqm_a"]) <= float(c["iqm_a_high"])
     assert float(c["p_improve"]) == 1.0  # every td3 seed above every ind seed
-    d = claims(report)["moma-td3 > moma-ddpg on eum"]
-    wins = np.mean([(x > y) + 0.5 * (x == y) for x in FINAL["moma-td3"]["eum"] for y in FINAL["moma-ddpg"]["eum"]])
-    assert float(d["p_improve"]) == pytest.approx(wins)
-    assert float(d["p_improve_low"]) < wins < float(d["p_improve_high"])
+    d = claims(report)["moma-td3 > moma-ddpg on eum"]  # 5 vs 3 seeds: too few to resample, no interval
+    assert (d["seeds_a"], d["seeds_b"]) == ("5", "3")
+    assert all(np.isnan(float(d[k])) for k in ("p_improve", "p_improve_low", "iqm_b_low", "iqm_a_high"))
+    assert "| 5 vs 3 |" in (report / "report.md").read_text() and "— (3 seeds)" in (report / "report.md").read_text()
+
+
+def test_recovered_records_are_reported_with_and_without(tmp_path):
+    write_runs(tmp_path, {})
+    (tmp_path / TASK / "ind-td3" / "seed_0" / "done.json").write_text(json.dumps({"recovered": "final row only"}))
+    res = run_cli("moma-report", tmp_path, "--out", tmp_path / "report", "--bootstrap-reps", "200")
+    assert res.returncode == 0, res.stderr
+    with open(tmp_path / "report" / "claims.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["claim"] == "moma-td3 > ind-td3 on eum"]
+    assert {r["records"]: r["seeds_b"] for r in rows} == {"all": "5", "without recovered": "4"}
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "# Without the recovered records" in md and "ind-td3 seed 0: final row only" in md
 
 
 def test_markdown_has_the_papers_rows_and_figures_exist(report):
     md = (report / "report.md").read_text()
-    assert "| *paper: MOMA-TD3* | 10 | 500000 | 1966.52 (260.62) | — | — | 3.45e+06 (2.12e+05) | 20.50 (6.43) |" in md
+    paper_row = next(line for line in md.splitlines() if "| *paper: MOMA-TD3* | 10 | 500000 | 1966.52 (260.62) |" in line)
+    assert "| 3.45e+06 (2.12e+05) | 20.50 (6.43) |" in paper_row and "| — |" in paper_row  # no EU_cs in the paper
     assert "*paper: IND MO-TD3*" in md and "*paper: MOMA-DDPG*" in md and "**holds**" in md
-    assert "stratified bootstrap (1000 reps;" in md  # --bootstrap-reps, said where the intervals are
+    assert "stratified bootstrap (1000 reps)" in md  # --bootstrap-reps, said where the intervals are
     for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-2x3_hv.png", "fronts_HalfCheetah-2x3.png",
                 *(f"fronts_HalfCheetah-2x3_{a}.png" for a in FINAL)):
         assert (report / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
@@ -125,7 +155,7 @@ def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path)
     figures are drawn from the other seeds."""
     root = tmp_path / "study"
     write_runs(root, {})
-    d = root / TASK / "ind-td3" / "seed_3"
+    d = root / TASK / "ind-td3" / "seed_5"
     d.mkdir()
     (d / "metrics.json").write_text(json.dumps([{"step": 2000, "episode": 2, "eum": 900.0, "eu_cs": 950.0,
                                                   "consistency": 0.9, "hv": 2.8e6, "cardinality": 4, "sparsity": 1e4,
@@ -135,10 +165,10 @@ def test_a_recovered_run_record_counts_in_the_statistics_and_is_marked(tmp_path)
     assert res.returncode == 0, res.stderr
     with open(root / "report" / "summary.csv") as f:
         ind = next(r for r in csv.DictReader(f) if r["algo"] == "ind-td3")
-    assert int(ind["seeds"]) == 4
+    assert int(ind["seeds"]) == 6
     assert float(ind["eum_mean"]) == pytest.approx(np.mean(FINAL["ind-td3"]["eum"] + [900.0]))
     md = (root / "report" / "report.md").read_text()
-    assert "- HalfCheetah-2x3 ind-td3 seed 3: final row from abc123:summary.csv" in md
+    assert "- HalfCheetah-2x3 ind-td3 seed 5: final row from abc123:summary.csv" in md
     assert (root / "report" / "fronts_HalfCheetah-2x3_ind-td3.png").is_file()
     assert "utility error" not in (root / "report" / "claims.csv").read_text()  # no run has samples: no claim
 
@@ -197,7 +227,8 @@ def test_the_readmes_comparison_table_is_the_studys_summary():
              "ind-td3": "IND MO-TD3", "moma-td3-shipped": "MOMA-TD3, shipped options"}
     readme = (REPO / "README.md").read_text()
     with open(REPO / "results" / "paper-study" / "summary.csv") as f:
-        summary = {r["algo"]: r for r in csv.DictReader(f) if r["task"] == TASK and r["algo"] in names}
+        summary = {r["algo"]: r for r in csv.DictReader(f)
+                   if r["task"] == TASK and r["algo"] in names and r.get("records", "all") == "all"}
     for algo, name in names.items():
         row = next(line for line in readme.splitlines() if line.startswith(f"| {name} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]

@@ -52,14 +52,15 @@ def _recovered(seed_dir: Path) -> str | None:
 
 
 def final(run: dict, key: str) -> float:
-    """A metric of a run's last evaluation (nan where the run was recorded before the metric existed)."""
-    return run["rows"][-1].get(key, float("nan"))
+    """A metric of a run's last evaluation (nan where the run was recorded before the metric existed);
+    consistency and consistency_gap from its eum and eu_cs (metrics.derived_metrics: also for older records)."""
+    return metrics.derived_metrics(run["rows"][-1]).get(key, float("nan"))
 
 
 def fmt(mean: float, std: float, key: str) -> str:
     if key in ("hv", "sparsity"):
         return f"{mean:.3g} ({std:.3g})"
-    return f"{mean:.3f} ({std:.3f})" if key == "consistency" else f"{mean:.2f} ({std:.2f})"
+    return f"{mean:.3f} ({std:.3f})" if key == "consistency" else f"{mean:.2f} ({std:.2f})"  # nan: eu_cs <= 0
 
 
 def group(runs):
@@ -123,18 +124,26 @@ def finals_by_method(runs, task: str) -> dict[str, dict[str, list[float]]]:
 
 def claim_rows(runs, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> list[dict]:
     """Each of the paper's comparison claims (MOMA-TD3 > X on EUM / HV) where both methods have >= 2 seeds:
-    Welch two-sided p, Hedges' g, rliable IQM of both with 95% intervals, probability of improvement.
+    Welch two-sided p over the seeds' final values, Hedges' g, and (only where both sides have
+    statistics.MIN_SEEDS_FOR_INTERVALS seeds) rliable IQM of both with 95% intervals and P(a > b).
     Verdict: 'holds' = higher mean and p < ALPHA; 'not significant' = higher mean, p >= ALPHA; 'does not hold'
     = lower or equal mean."""
     rows = []
+    nan = float("nan")
     for task in sorted({r["task"] for r in runs}):
         finals = finals_by_method(runs, task)
         for a, b, k in paper.COMPARISON_CLAIMS:
             if a not in finals or b not in finals or min(len(finals[a][k]), len(finals[b][k])) < 2:
                 continue
             xa, xb = finals[a][k], finals[b][k]
-            w, est = welch(xa, xb), statistics.iqm({a: xa, b: xb}, reps=bootstrap_reps)
-            poi = statistics.probability_of_improvement(xa, xb, reps=bootstrap_reps)
+            w = welch(xa, xb)
+            intervals = min(len(xa), len(xb)) >= statistics.MIN_SEEDS_FOR_INTERVALS
+            if intervals:
+                est = statistics.iqm({a: xa, b: xb}, reps=bootstrap_reps)
+                poi = statistics.probability_of_improvement(xa, xb, reps=bootstrap_reps)
+            else:  # too few seeds to resample: no interval rather than a degenerate one
+                est = {m: {"iqm": nan, "low": nan, "high": nan} for m in (a, b)}
+                poi = {"p_improve": nan, "low": nan, "high": nan}
             higher = np.mean(xa) > np.mean(xb)
             verdict = ("holds" if w["p"] < ALPHA else "not significant") if higher else "does not hold"
             rows.append({"task": task, "claim": f"{a} > {b} on {k}", "a": a, "b": b, "metric": k, "seeds_a": len(xa),
@@ -147,10 +156,14 @@ def claim_rows(runs, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> list[di
     return rows
 
 
-def utility_error_rows(runs) -> list[dict]:
-    """The paper's utility-error claims (MOMA-TD3 conservative, MOMA-DDPG optimistic): one-sided t-test in the
-    paper's direction of the errors of all seeds pooled; effect size mean / std; seeds whose own test agrees.
-    A named variant (moma-sweep --name, e.g. moma-td3-shipped) is tested in its training algorithm's direction."""
+def utility_error_rows(runs, bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> list[dict]:
+    """The paper's utility-error claims (MOMA-TD3 conservative, MOMA-DDPG optimistic), tested over seeds: each
+    seed's mean error is one sample (its 100 errors share one critic and one policy, so they are not
+    independent); one-sided one-sample t-test of the seed means in the paper's direction, a bootstrap-over-seeds
+    95% interval of their mean, and how many seeds' own (within-seed) tests agree. The pooled within-seed
+    test is kept, labelled as such (`within_seed_p`), for comparison with earlier reports; the verdict is the
+    seed-level test's. A named variant (moma-sweep --name, e.g. moma-td3-shipped) is tested in its training
+    algorithm's direction."""
     rows = []
     for (task, algo), rs in sorted(group(runs).items()):
         studies = [r["overestimation"] for r in rs if r.get("overestimation")]
@@ -159,13 +172,17 @@ def utility_error_rows(runs) -> list[dict]:
         base = algo if algo in PAPER_HYPOTHESIS else studies[0].get("algo")
         if base not in PAPER_HYPOTHESIS:
             continue
+        seed_means = [float(np.mean(st["errors"])) for st in studies]
+        over_seeds = statistics.one_sample_over_seeds(seed_means, PAPER_HYPOTHESIS[base], reps=bootstrap_reps)
         pooled = summarise([e for st in studies for e in st["errors"]], base)
         agree = sum(summarise(st["errors"], base)["p_paper"] < ALPHA for st in studies)
+        p = over_seeds["p"]
+        verdict = ("holds" if p < ALPHA else "does not hold") if np.isfinite(p) else "too few seeds"
         rows.append({"task": task, "algo": algo, "claim": f"{algo}: utility error {HYPOTHESIS_WORDS[PAPER_HYPOTHESIS[base]]}",
-                     "seeds": len(studies), "n": pooled["n"], "mean": pooled["mean"], "std": pooled["std"],
-                     "effect": pooled["mean"] / pooled["std"] if pooled["std"] > 0 else float("nan"),
-                     "p_paper": pooled["p_paper"], "seeds_agreeing": agree,
-                     "verdict": "holds" if pooled["p_paper"] < ALPHA else "does not hold"})
+                     "seeds": len(studies), "mean": over_seeds["mean"], "std_over_seeds": over_seeds["std"],
+                     "ci_low": over_seeds["low"], "ci_high": over_seeds["high"], "p_over_seeds": p,
+                     "n_within_seed": pooled["n"], "within_seed_std": pooled["std"],
+                     "within_seed_p": pooled["p_paper"], "seeds_agreeing": agree, "verdict": verdict})
     return rows
 
 
@@ -180,7 +197,8 @@ def markdown(summary: list[dict], tests: list[dict], claims: list[dict] | None =
     rule = "|---" * len(METRICS) + "|"
     lines = ["# Sweep report", "", "## Final metrics, mean (std) over seeds", "",
              f"Rows marked *paper* are the paper's published mean (std) over its {paper.PAPER_SEEDS} seeds at 500k steps "
-             "(it reports no EU_cs or consistency).", "",
+             "(it reports no EU_cs or consistency). consistency = eum / eu_cs where eu_cs > 0 (nan otherwise: a ratio "
+             "over a negative eu_cs grows as the policy gets worse); consistency_gap = eu_cs - eum for any sign.", "",
              f"| task | algo | seeds | steps | {names} |", "|---|---|---|---" + rule]
     for r in summary:
         cells = [fmt(r[f"{k}_mean"], r[f"{k}_std"], k) for k in METRICS]
@@ -199,25 +217,32 @@ def markdown(summary: list[dict], tests: list[dict], claims: list[dict] | None =
         lines += ["", "## The paper's claims on this task", "",
                   f"Verdict: *holds* = higher mean and two-sided Welch p < {ALPHA}; *not significant* = higher mean, "
                   f"p >= {ALPHA}; *does not hold* = lower mean. Effect size: Hedges' g. IQM [95% CI] and P(a > b) "
-                  f"[95% CI]: rliable, stratified bootstrap ({bootstrap_reps} reps; with < 4 seeds the IQM "
-                  "is the mean).", "",
+                  f"[95% CI]: rliable, stratified bootstrap ({bootstrap_reps} reps), shown only where both sides have "
+                  f">= {statistics.MIN_SEEDS_FOR_INTERVALS} seeds (fewer give degenerate intervals); the seeds "
+                  "column gives each side's count.", "",
                   "| task | claim | seeds | mean a | mean b | Welch p | Hedges' g | IQM a [95% CI] | IQM b [95% CI] | "
                   "P(a > b) [95% CI] | verdict |", "|---|---|---|---|---|---|---|---|---|---|---|"]
         g = lambda x: f"{x:.4g}"
         for c in claims:
+            few = not np.isfinite(c["p_improve"])
+            iqm = lambda m: (f"— ({c['seeds_' + m]} seeds)" if few else
+                             f"{g(c['iqm_' + m])} [{g(c['iqm_' + m + '_low'])}, {g(c['iqm_' + m + '_high'])}]")
+            poi = "—" if few else f"{c['p_improve']:.2f} [{c['p_improve_low']:.2f}, {c['p_improve_high']:.2f}]"
             lines.append(f"| {c['task']} | {c['claim']} | {c['seeds_a']} vs {c['seeds_b']} | {g(c['mean_a'])} | "
-                         f"{g(c['mean_b'])} | {c['welch_p']:.3g} | {c['hedges_g']:.2f} | {g(c['iqm_a'])} "
-                         f"[{g(c['iqm_a_low'])}, {g(c['iqm_a_high'])}] | {g(c['iqm_b'])} [{g(c['iqm_b_low'])}, "
-                         f"{g(c['iqm_b_high'])}] | {c['p_improve']:.2f} [{c['p_improve_low']:.2f}, "
-                         f"{c['p_improve_high']:.2f}] | **{c['verdict']}** |")
+                         f"{g(c['mean_b'])} | {c['welch_p']:.3g} | {c['hedges_g']:.2f} | {iqm('a')} | {iqm('b')} | "
+                         f"{poi} | **{c['verdict']}** |")
     if errors:
         lines += ["", "## Utility error (critic's scalarised estimate minus realised discounted utility)", "",
-                  "Errors of all seeds pooled; one-sided t-test in the paper's direction; effect = mean / std.", "",
-                  "| task | claim | seeds | n | mean | std | effect | p | seeds with p < 0.05 | verdict |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
+                  "Tested over seeds: each seed's mean error is one sample; one-sided one-sample t-test of the seed "
+                  "means in the paper's direction, 95% bootstrap-over-seeds interval of their mean. *Within seed*: "
+                  "the pooled test of all seeds' samples as if independent (they are not: a seed's samples share its "
+                  "critic), shown for comparison only, and the seeds whose own within-seed test has p < 0.05.", "",
+                  "| task | claim | seeds | mean of seed means [95% CI] | std over seeds | p over seeds | "
+                  "within seed: n, p | seeds with p < 0.05 | verdict |", "|---|---|---|---|---|---|---|---|---|"]
         for e in errors:
-            lines.append(f"| {e['task']} | {e['claim']} | {e['seeds']} | {e['n']} | {e['mean']:.2f} | {e['std']:.2f} | "
-                         f"{e['effect']:.2f} | {e['p_paper']:.3g} | {e['seeds_agreeing']} | **{e['verdict']}** |")
+            lines.append(f"| {e['task']} | {e['claim']} | {e['seeds']} | {e['mean']:.2f} [{e['ci_low']:.2f}, "
+                         f"{e['ci_high']:.2f}] | {e['std_over_seeds']:.2f} | {e['p_over_seeds']:.3g} | "
+                         f"{e['n_within_seed']}, {e['within_seed_p']:.3g} | {e['seeds_agreeing']} | **{e['verdict']}** |")
     return "\n".join(lines) + "\n"
 
 
@@ -285,17 +310,33 @@ def plot_fronts(runs, out: Path) -> list[Path]:
 
 def write_report(root: str | Path, out: str | Path | None = None,
                  bootstrap_reps: int = statistics.BOOTSTRAP_REPS) -> dict:
+    """summary.csv, welch.csv, claims.csv and report.md (+ curves and fronts) of a sweep directory. Where some
+    records were recovered (rebuilt without front and returns), every table is given twice, with and without
+    them (the `records` column of the CSVs: 'all' or 'without recovered')."""
     runs = load_runs(root)
     out = ensure_writable_dir(out or Path(root) / "report")
-    summary, tests, claims, errors = summary_rows(runs), welch_rows(runs), claim_rows(runs, bootstrap_reps), utility_error_rows(runs)
-    atomic_write_text(out / "summary.csv", to_csv(summary))
-    atomic_write_text(out / "welch.csv", to_csv(tests) if tests else "comparison\n")
-    atomic_write_text(out / "claims.csv", to_csv(claims + errors) if claims or errors else "claim\n")
-    recovered = [f"- {r['task']} {r['algo']} seed {r['seed']}: {r['recovered']}" for r in runs if r["recovered"]]
+    summary, tests = summary_rows(runs), welch_rows(runs)
+    claims, errors = claim_rows(runs, bootstrap_reps), utility_error_rows(runs, bootstrap_reps)
+    recovered = [r for r in runs if r["recovered"]]
     text = markdown(summary, tests, claims, errors, bootstrap_reps)
+    tagged = lambda rows, records: [{"records": records, **r} for r in rows]
+    summary_csv, tests_csv, claims_csv = tagged(summary, "all"), tagged(tests, "all"), tagged(claims + errors, "all")
     if recovered:
-        text += "\n## Recovered run records\n\nRebuilt from committed results after their own files were lost " \
-                "(final metrics exact; fronts of these runs are missing from the front figures):\n\n" + "\n".join(recovered) + "\n"
+        kept = [r for r in runs if not r["recovered"]]
+        summary2, tests2, claims2, errors2 = (summary_rows(kept), welch_rows(kept), claim_rows(kept, bootstrap_reps),
+                                               utility_error_rows(kept, bootstrap_reps))
+        summary_csv += tagged(summary2, "without recovered")
+        tests_csv += tagged(tests2, "without recovered")
+        claims_csv += tagged(claims2 + errors2, "without recovered")
+        listed = "\n".join(f"- {r['task']} {r['algo']} seed {r['seed']}: {r['recovered']}" for r in recovered)
+        text += ("\n## Recovered run records\n\nRebuilt from committed results after their own files were lost "
+                 "(final metrics exact; no final front or returns, so they are missing from the front figures and "
+                 "cannot be checked):\n\n" + listed + "\n\n# Without the recovered records\n\nEvery table above, "
+                 "computed again without those records (their reruns replace them once they finish):\n\n"
+                 + markdown(summary2, tests2, claims2, errors2, bootstrap_reps).split("\n", 1)[1].replace("\n## ", "\n### "))
+    atomic_write_text(out / "summary.csv", to_csv(summary_csv))
+    atomic_write_text(out / "welch.csv", to_csv(tests_csv) if tests_csv else "comparison\n")
+    atomic_write_text(out / "claims.csv", to_csv(claims_csv) if claims_csv else "claim\n")
     atomic_write_text(out / "report.md", text)
     pngs = plot_curves(runs, out) + plot_fronts(runs, out)
     return {"summary": summary, "welch": tests, "claims": claims, "utility_errors": errors, "pngs": pngs, "dir": out}

@@ -12,6 +12,10 @@ import numpy as np
 # discrete distribution: 2k, 5k and 50k reps gave the same bounds or the neighbouring step (the paper study's
 # 5 vs 3 seeds: MOMA-TD3's HV low 2.549e6 at 2k and 50k, 2.571e6 at 5k), at a tenth of the time
 BOOTSTRAP_REPS = 5_000
+# rliable's intervals need seeds to resample: with 2-4 seeds a side the stratified bootstrap has a handful of
+# distinct resamples and P(a > b) of 1.00 [1.00, 1.00] from 2 vs 2 seeds says nothing. Intervals are reported
+# only where both sides have at least this many seeds (Agarwal et al. use >= 5 runs in their examples).
+MIN_SEEDS_FOR_INTERVALS = 5
 
 
 def welch(a, b) -> dict[str, float]:
@@ -82,3 +86,26 @@ def probability_of_improvement(a, b, reps: int = BOOTSTRAP_REPS, seed: int = 0) 
         est, ci = rly.get_interval_estimates({"a,b": pair}, rmetrics.probability_of_improvement, reps=reps)
     low, high = np.ravel(ci["a,b"])
     return {"p_improve": float(est["a,b"]), "low": float(low), "high": float(high)}
+
+
+def one_sample_over_seeds(seed_means, alternative: str, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> dict:
+    """A claim about a mean that each seed measures (e.g. a critic's utility error): the seeds are the
+    independent samples, not the samples within a seed. One-sample t-test of the per-seed means against 0
+    (`alternative` 'less' or 'greater'), and a percentile bootstrap-over-seeds 95% interval of their mean
+    (nan with fewer than 2 seeds; with 2-4 seeds the interval is coarse, and says so by its width)."""
+    from scipy import stats
+
+    x = np.asarray(seed_means, dtype=np.float64)
+    n = len(x)
+    out = {"n_seeds": n, "mean": float(x.mean()) if n else float("nan"),
+           "std": float(x.std(ddof=1)) if n > 1 else float("nan"), "p": float("nan"),
+           "low": float("nan"), "high": float("nan")}
+    if n < 2:
+        return out
+    with warnings.catch_warnings():  # identical seed means: p is nan, say so
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out["p"] = float(stats.ttest_1samp(x, 0.0, alternative=alternative).pvalue)
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, n, size=(reps, n))].mean(1)
+    out["low"], out["high"] = (float(v) for v in np.percentile(means, [2.5, 97.5]))
+    return out
