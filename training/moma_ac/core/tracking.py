@@ -82,7 +82,8 @@ class Tracker:
         step = int(row["step"])
         self._scalars(step, {f"eval/{k}": float(row[k]) for k in metrics.NAMES})
         if len(self.objectives) >= 2 and row.get("front"):
-            fig = front_figure(row["returns"], row["front"], self.objectives, title=f"step {step}")
+            fig = front_figure(row["returns"], row["front"], self.objectives, title=f"step {step}",
+                               hv_ref=metrics.HV_REFERENCE)
             if self.wandb is not None:
                 import wandb
                 self.wandb.log({"env_step": step, "eval/front": wandb.Image(fig)})

@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from moma_ac.core import metrics
+from moma_ac.core.testbed import TASKS
 from moma_ac.studies import paper, statistics
 from moma_ac.util.errors import MomaError
 from moma_ac.studies.overestimation import HYPOTHESIS_WORDS, PAPER_HYPOTHESIS, summarise
 from moma_ac.util.io import atomic_write_text, ensure_writable_dir
-from moma_ac.util.plotting import pyplot, save
+from moma_ac.util.plotting import axis_label, draw_hv_reference, pyplot, save
 
 METRICS = metrics.NAMES
 HEADERS = {k: k for k in METRICS} | {"eum": "eum (the paper's EUM)"}  # the names as stored in metrics.csv
@@ -274,15 +275,18 @@ def plot_curves(runs, out: Path) -> list[Path]:
     return paths
 
 
-def _front_figure(plt, title: str, point_sets, ms: int, fontsize: int, path: Path) -> Path:
-    """One figure: the Pareto front of each (points, label(n_points)) pair, sorted along objective 1."""
+def _front_figure(plt, title: str, point_sets, ms: int, fontsize: int, path: Path, objectives=None) -> Path:
+    """One figure: the Pareto front of each (points, label(n_points)) pair, sorted along objective 1, with the
+    HV reference point the report's HV figures use."""
     fig, ax = plt.subplots(figsize=(6, 4.5), dpi=110)
     for pts, label in point_sets:
         front = metrics.pareto_front(pts)
         front = front[np.argsort(front[:, 0])]
         ax.plot(front[:, 0], front[:, 1], "o-", ms=ms, label=label(len(front)))
-    ax.set_xlabel("objective 1")
-    ax.set_ylabel("objective 2")
+    draw_hv_reference(ax, metrics.HV_REFERENCE)
+    names = objectives or ("objective 1", "objective 2")
+    ax.set_xlabel(axis_label(names[0]))
+    ax.set_ylabel(axis_label(names[1]))
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=fontsize)
@@ -298,13 +302,15 @@ def plot_fronts(runs, out: Path) -> list[Path]:
         algos = sorted({r["algo"] for r in runs if r["task"] == task})
         overall = [(np.array([p for r in runs if r["task"] == task and r["algo"] == algo for p in r["rows"][-1]["front"]]),
                     lambda n, algo=algo: f"{algo} ({n} points, all seeds)") for algo in algos]
-        paths.append(_front_figure(plt, f"{task}: final Pareto fronts", overall, 4, 8, out / f"fronts_{task}.png"))
+        objectives = TASKS[task].objectives if task in TASKS else None
+        paths.append(_front_figure(plt, f"{task}: final Pareto fronts", overall, 4, 8, out / f"fronts_{task}.png",
+                                   objectives))
         for algo in algos:
             seeds = [(np.array(r["rows"][-1]["front"]),
                       lambda n, r=r: f"seed {r['seed']} ({n} points, step {r['rows'][-1]['step']})")
                      for r in sorted((r for r in runs if r["task"] == task and r["algo"] == algo), key=lambda r: r["seed"])]
             paths.append(_front_figure(plt, f"{task}, {algo}: final front of every seed", seeds, 3, 7,
-                                       out / f"fronts_{task}_{algo}.png"))
+                                       out / f"fronts_{task}_{algo}.png", objectives))
     return paths
 
 

@@ -23,14 +23,33 @@ def save(fig, path: str | Path) -> Path:
     return path
 
 
+def axis_label(objective: str) -> str:
+    """An objective's return as an axis reads it: the name, and what the number is (a sum over an episode of
+    the per-step reward, 1000 steps in the paper's protocol; MO-Gymnasium's rewards are velocities in m/s,
+    heights in m and negated squared controls, so a return is in those units times steps)."""
+    return f"{objective} return (sum over an episode)"
+
+
+def draw_hv_reference(ax, hv_ref: float | None) -> None:
+    """The hypervolume's reference point and the box it bounds (points outside it add no HV)."""
+    if hv_ref is None:
+        return
+    ax.scatter([hv_ref], [hv_ref], marker="x", s=60, c="black", zorder=6, label=f"HV reference ({hv_ref:g}, {hv_ref:g})")
+    ax.axvline(hv_ref, c="black", lw=0.6, ls=":")
+    ax.axhline(hv_ref, c="black", lw=0.6, ls=":")
+
+
 def plot_front(returns: np.ndarray, front: np.ndarray, objectives, path: str | Path, title: str = "",
-               live: np.ndarray | None = None, live_labels: list[str] | None = None) -> Path:
-    """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes."""
-    return save(front_figure(returns, front, objectives, title, live, live_labels), path)
+               live: np.ndarray | None = None, live_labels: list[str] | None = None,
+               hv_ref: float | None = None) -> Path:
+    """Scatter of every omega's mean return, the undominated front highlighted; optional live episodes and
+    the HV reference point (where the figure stands beside an HV figure)."""
+    return save(front_figure(returns, front, objectives, title, live, live_labels, hv_ref), path)
 
 
 def front_figure(returns: np.ndarray, front: np.ndarray, objectives, title: str = "",
-                 live: np.ndarray | None = None, live_labels: list[str] | None = None):
+                 live: np.ndarray | None = None, live_labels: list[str] | None = None,
+                 hv_ref: float | None = None):
     """The figure `plot_front` saves (TensorBoard and W&B log it as it is)."""
     plt = pyplot()
     returns, front = np.asarray(returns), np.asarray(front)
@@ -44,8 +63,9 @@ def front_figure(returns: np.ndarray, front: np.ndarray, objectives, title: str 
         for k, (x, y) in enumerate(live[:, :2]):
             if live_labels:
                 ax.annotate(live_labels[k], (x, y), textcoords="offset points", xytext=(5, 5), fontsize=7)
-    ax.set_xlabel(objectives[0])
-    ax.set_ylabel(objectives[1])
+    draw_hv_reference(ax, hv_ref)
+    ax.set_xlabel(axis_label(objectives[0]))
+    ax.set_ylabel(axis_label(objectives[1]))
     ax.set_title(title + ("" if len(objectives) == 2 else f" (first 2 of {len(objectives)} objectives)"))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
@@ -71,7 +91,7 @@ def plot_per_omega(weights: np.ndarray, returns: np.ndarray, objectives, path: s
         axes[1].plot(weights[:, 0], np.einsum("nd,nd->n", weights, np.asarray(before)), "--", c="grey",
                      label=before_label)
         axes[1].legend(fontsize=8)
-    axes[0].set_ylabel("mean return (5 episodes)")
+    axes[0].set_ylabel("mean return over episodes (sum over an episode)")
     axes[1].set_ylabel("utility omega . V")
     for ax in axes:
         ax.set_xlabel(f"omega_0 ({objectives[0]})")
