@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import gymnasium
 import numpy as np
+from pettingzoo import ParallelEnv
 
 from moma_ac.deploy.taskspec import AgentSpec, TaskSpec
 from moma_ac.util.errors import MomaError
@@ -109,10 +110,14 @@ def _probe_agent_obs(mamujoco, agent_id: int, nq: int, nv: int):
     return idx, low, high
 
 
-class MomaEnv:
-    """PettingZoo-parallel MOMA env over MaMuJoCo + MO-Gymnasium (see module docstring)."""
+class MomaEnv(ParallelEnv):
+    """MOMAland-style multi-objective PettingZoo ParallelEnv over MaMuJoCo + MO-Gymnasium (see module
+    docstring): dict observations and actions per agent, a vector reward per agent (`reward_space`, each agent
+    gets the team's reward vector), `unwrapped`, `state()`. Passes pettingzoo's parallel_api_test and
+    MOMAland's API test (tests/core/test_testbed_api.py). The array API (reset_arrays/step_arrays) is the
+    training loop's fast path over the same env."""
 
-    metadata = {"name": "moma_mujoco", "is_parallelizable": True}
+    metadata = {"name": "moma_mujoco", "is_parallelizable": True, "render_modes": ["rgb_array"]}
 
     def __init__(self, task_id: str, seed: int | None = None, max_episode_steps: int = 1000,
                  render_mode: str | None = None):
@@ -167,6 +172,11 @@ class MomaEnv:
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float64)
         self._act_spaces = {a.name: gymnasium.spaces.Box(-1.0, 1.0, (a.act_dim,), np.float32) for a in agents}
         self._reward_space = gymnasium.spaces.Box(-np.inf, np.inf, (d,), np.float32)
+        # MOMAland's and PettingZoo's attribute forms of the same spaces
+        self.observation_spaces = {a: self._obs_space for a in self.possible_agents}
+        self.action_spaces = dict(self._act_spaces)
+        self.reward_spaces = {a: self._reward_space for a in self.possible_agents}
+        self.render_mode = render_mode
         self.episode_steps = 0
 
     # --- spaces (PettingZoo / MOMAland) ---
@@ -182,6 +192,10 @@ class MomaEnv:
     @property
     def num_agents(self) -> int:
         return len(self.possible_agents)
+
+    def state(self) -> np.ndarray:
+        """The global state a centralised critic may see: MuJoCo's qpos and qvel."""
+        return np.concatenate([self._data.qpos, self._data.qvel])
 
     # --- array API ---
     def observations(self) -> np.ndarray:
