@@ -101,5 +101,13 @@ def test_preference_validation(bad, msg):
         validate(bad, 2)
 
 
-def test_preference_normalised():
-    assert np.allclose(validate([2, 6], 2), [0.25, 0.75])
+def test_preference_off_the_simplex_is_refused_not_normalised():
+    """The one omega rule (issue 38): a point of the simplex, used as given; [2, 6] or [0.8, 0.8] is refused."""
+    for bad in ([2, 6], [0.8, 0.8], [0.3, 0.6]):
+        with pytest.raises(MomaError, match=r"not 1 \(omega is a point of the simplex"):
+            validate(bad, 2)
+    w32 = np.float32([0.3, 0.7])  # float32 round-off of a simplex point is accepted, and kept bit for bit
+    assert validate(w32, 2).astype(np.float32).tobytes() == w32.tobytes()
+    assert validate([[0.25, 0.75], [1, 0]], 2).shape == (2, 2)
+    with pytest.raises(MomaError, match=r"^row 1: preference \[0.5, 0.6\] sums to 1.1"):
+        validate([[0.25, 0.75], [0.5, 0.6]], 2)

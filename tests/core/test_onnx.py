@@ -13,7 +13,7 @@ import torch
 from conftest import REPO, run_cli
 from moma_ac.deploy import bundle, onnx_agent
 from moma_ac.core import onnx_export, testbed
-from moma_ac.core.networks import agent_action
+from moma_ac.core.networks import agent_action, agent_modules
 
 TASKS = ["HalfCheetah-2x3", "Hopper-3x1", "Walker2d-2x3"]
 
@@ -66,7 +66,8 @@ def test_onnx_matches_the_numpy_step(task, tmp_path):
         # two float32 evaluations' (numpy's step, torch's module), as a batch's max varies with GEMM order (Hopper's
         # agent 2 beyond the clip: numpy 1.2e-5, torch 1.9e-5, onnxruntime 5.3e-5, its Tanh alone exact to 2e-7);
         # a broken graph is off by ~0.1.
-        trunk64, head64 = copy.deepcopy(agent.trunk).double(), copy.deepcopy(agent.head).double()
+        trunk, head = agent_modules(agent)
+        trunk64, head64 = copy.deepcopy(trunk).double(), copy.deepcopy(head).double()
         for obs, kind in ((recorded[:, i, :n], "recorded"), (random_obs, "random"), (beyond, "beyond the clip")):
             w = rng.dirichlet(np.ones(d), size=len(obs)).astype(np.float32)
             # the node's path: the decoder clips and pads, then AgentPolicy.step
@@ -76,7 +77,7 @@ def test_onnx_matches_the_numpy_step(task, tmp_path):
             np.testing.assert_allclose(session.step(obs[0], w[0]), got[0], atol=1e-7, rtol=0)  # batch 1 = batch B
             with torch.no_grad():
                 ref = agent_action(trunk64, head64, torch.from_numpy(x).double(), torch.from_numpy(w).double()).numpy()
-                torch32 = agent_action(agent.trunk, agent.head, torch.from_numpy(x), torch.from_numpy(w)).numpy()
+                torch32 = agent_action(trunk, head, torch.from_numpy(x), torch.from_numpy(w)).numpy()
             err_onnx, err_numpy, err_torch = (np.abs(a - ref).max() for a in (got, expect, torch32))
             print(f"{task} agent {i}, {kind}: max |onnx - numpy| {np.abs(got - expect).max():.2e}; vs float64: onnx "
                   f"{err_onnx:.2e}, numpy step {err_numpy:.2e}, torch float32 {err_torch:.2e} ({len(obs)} observations)")

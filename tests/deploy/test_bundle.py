@@ -9,18 +9,26 @@ from moma_ac.deploy.bundle import BundleError
 
 
 def test_round_trip_bit_identical_to_training_actor(actor_and_bundle, cheetah_spec):
+    """A loaded agent's torch modules (core's agent_modules, what moma-eval runs) on its prepared inputs are the
+    training actor bit for bit; its numpy call (deploy: no torch) agrees to float32 round-off."""
+    from moma_ac.core.networks import agent_action, agent_modules
     actor, path = actor_and_bundle
     g = torch.Generator().manual_seed(1)
     obs = torch.randn(64, cheetah_spec.obs_dim, generator=g)
     w = torch.distributions.Dirichlet(torch.ones(2)).sample((64,))
     for i in range(cheetah_spec.n_agents):
         agent = bundle.load_agent(path, i)
-        ours = agent(obs.numpy(), w.numpy())
+        x, wi, _ = agent.inputs(obs.numpy(), w.numpy())
+        trunk, head = agent_modules(agent)
         with torch.no_grad():
+            ours = agent_action(trunk, head, torch.from_numpy(x), torch.from_numpy(wi)).numpy()
             ref = actor.forward_agent(obs, w, i).numpy()
             full = actor(obs.unsqueeze(1).expand(-1, cheetah_spec.n_agents, -1), w)[:, i].numpy()
         assert np.array_equal(ours, ref)  # bit-identical
         np.testing.assert_allclose(ours, full, atol=1e-6)  # the batched training forward agrees to fp error
+        called = agent(obs.numpy(), w.numpy())
+        assert called.dtype == np.float32
+        np.testing.assert_allclose(called, ref, rtol=0, atol=2e-6)  # numpy's GEMM: float32 round-off
         assert agent.spec == cheetah_spec.agents[i]
 
 

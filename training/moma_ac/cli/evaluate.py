@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     if (target / bundle.MANIFEST).is_file():
         agents = bundle.load_team(target)
         m = agents[0].manifest
-        policy, task, objectives, title = bundle.team_policy(agents), m["task_id"], m["objectives"], f"bundle {target.name}"
+        policy, task, objectives, title = bundle_team_policy(str(target)), m["task_id"], m["objectives"], f"bundle {target.name}"
     else:
         actor, spec, cfg, _ = load_run_actor(target)
         policy, task, objectives, title = actor_policy(actor), spec.task_id, spec.objectives, f"run {target.name}"

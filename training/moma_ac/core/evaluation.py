@@ -156,9 +156,34 @@ def _run_parallel(policy_factory, task_id, max_steps, weights, jobs, seed, batch
 
 
 def bundle_team_policy(path: str) -> Policy:
-    """Picklable policy factory target: the team policy of a bundle (functools.partial(bundle_team_policy, p))."""
+    """The team policy of a bundle as moma-eval evaluates it (torch_team_policy); a picklable policy factory
+    target too (functools.partial(bundle_team_policy, p))."""
     from moma_ac.deploy import bundle
-    return bundle.team_policy(bundle.load_team(path))
+    return torch_team_policy(bundle.load_team(path))
+
+
+def torch_team_policy(agents: list) -> Policy:
+    """obs [B, n, o], w [B, d] -> actions [B, n, a] of a bundle's agents (deploy.bundle.load_team), each agent's
+    inputs prepared by its own AgentPolicy.inputs (the manifest's observation clip, omega on the simplex: the rules
+    of every path), then its torch modules (networks.agent_modules): bit-identical to the training actor, so a
+    bundle evaluates to its run's figures. (deploy.bundle.team_policy is the same in numpy: float32 round-off
+    apart, and episodes on a chaotic gait can part on round-off.)"""
+    import torch
+
+    from moma_ac.core.networks import agent_action, agent_modules
+
+    modules = [agent_modules(a) for a in agents]
+    act_dim = max(a.spec.act_dim for a in agents)
+
+    def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:
+        out = np.zeros((obs.shape[0], len(agents), act_dim), dtype=np.float32)
+        for i, (agent, (trunk, head)) in enumerate(zip(agents, modules)):
+            x, wi, _ = agent.inputs(obs[:, i], w)
+            with torch.no_grad():
+                out[:, i, : agent.spec.act_dim] = agent_action(trunk, head, torch.from_numpy(x),
+                                                               torch.from_numpy(wi)).numpy()
+        return out
+    return policy
 
 
 def random_policy(act_dim: int, n_agents: int, seed: int = 0) -> Policy:

@@ -34,10 +34,23 @@ def agent_action(trunk: nn.Module, head: nn.Linear, obs: torch.Tensor, w: torch.
     """pi_i(o_i, w) = tanh(head_i(trunk([o_i, w]))). obs: [B, obs_dim], w: [B, d] -> [B, act_i].
 
     The one definition of an agent's action: the training actor and a loaded bundle both call it,
-    which is what makes their actions bit-identical. (bundle.AgentPolicy.step, the policy node's hot path,
-    computes the same layers in numpy; a test keeps it equal to this to float32 round-off.)
+    which is what makes their actions bit-identical (agent_modules: a loaded bundle's agent as torch modules).
+    (deploy.bundle.AgentPolicy, the Python call and the policy node's hot path, computes the same layers in
+    numpy; tests keep it equal to this to float32 round-off.)
     """
     return torch.tanh(head(trunk(torch.cat([obs, w], dim=-1))))
+
+
+def agent_modules(policy) -> tuple[nn.Sequential, nn.Linear]:
+    """(trunk, head) torch modules (eval mode) holding a loaded bundle agent's layers (deploy.bundle.AgentPolicy:
+    numpy only): agent_action(trunk, head, obs, w) on its `inputs(obs, omega)` is the training actor's
+    forward_agent bit for bit. What evaluation (core.evaluation.bundle_team_policy), the ONNX export and
+    distillation run a bundle's agent with."""
+    layers = policy.layers
+    trunk = mlp_trunk(layers[0][0].shape[1], tuple(w.shape[0] for w, _ in layers[:-1]))
+    head = nn.Linear(layers[-1][0].shape[1], layers[-1][0].shape[0])
+    load_linears([*list(trunk)[::2], head], layers)
+    return trunk.eval(), head.eval()
 
 
 class MultiHeadActor(nn.Module):

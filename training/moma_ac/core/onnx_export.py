@@ -12,20 +12,24 @@ import torch
 
 from moma_ac.deploy import bundle as bundles
 from moma_ac.util.io import atomic_write_bytes, atomic_write_json
-from moma_ac.core.networks import agent_action
+from moma_ac.core.networks import agent_action, agent_modules
 from moma_ac.deploy.onnx_agent import INPUTS, OUTPUT
+from moma_ac.deploy.taskspec import clip_bounds
 
 OPSET = 17
 
 
 class AgentGraph(torch.nn.Module):
+    """The per-agent path of AgentPolicy.inputs + forward as one graph: clip (the constants of
+    taskspec.clip_bounds, the manifest's clip, as every path takes them), zero padding, trunk, head, tanh. Omega is
+    not checked in the graph: OnnxAgent checks it before onnxruntime runs (deploy.omega.validate)."""
+
     def __init__(self, policy: bundles.AgentPolicy):
         super().__init__()
-        self.trunk, self.head = policy.trunk, policy.head
-        clip = np.array([[-np.inf if lo is None else lo, np.inf if hi is None else hi] for lo, hi in policy.spec.clip],
-                        dtype=np.float32).reshape(-1, 2)
-        self.register_buffer("low", torch.from_numpy(clip[:, 0].copy()))
-        self.register_buffer("high", torch.from_numpy(clip[:, 1].copy()))
+        self.trunk, self.head = agent_modules(policy)
+        low, high = clip_bounds(policy.spec)
+        self.register_buffer("low", torch.from_numpy(low.astype(np.float32)))
+        self.register_buffer("high", torch.from_numpy(high.astype(np.float32)))
         self.pad = policy.input_obs_dim - policy.spec.obs_dim
 
     def forward(self, obs: torch.Tensor, omega: torch.Tensor) -> torch.Tensor:

@@ -4,9 +4,9 @@ A directory: manifest.json + agent_<i>.safetensors (trunk + head i only). `load_
 reads the manifest and agent i's file and nothing else, verifies all of it, and returns a policy
 callable (obs_i, omega) -> action_i. Every failure is a BundleError naming the problem.
 
-Loading needs numpy and safetensors, not torch: a host that only runs policy nodes (numpy or onnxruntime
-backend) does without it. Torch is imported where it is used: writing a bundle, the batched `AgentPolicy.__call__`
-(evaluation), the ONNX export.
+Loading and running need numpy and safetensors, not torch: a host that only runs policy nodes (numpy or
+onnxruntime backend) does without it. Torch is imported only to write a bundle (`export`); core builds torch
+modules of a loaded agent where it wants them (core.networks.agent_modules: evaluation, the ONNX export).
 """
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ from safetensors.numpy import load as st_load
 
 from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json, new_temp_dir, replace_dir
-from moma_ac.deploy.taskspec import AgentSpec, TaskSpec
+from moma_ac.deploy.omega import validate as validate_omega
+from moma_ac.deploy.taskspec import NONFINITE_OBSERVATION, AgentSpec, TaskSpec, clip_bounds, clip_observation
 
 FORMAT = "moma-policy-bundle"
 FORMAT_VERSION = 1
@@ -118,34 +119,19 @@ def parse_manifest(text: bytes | str, where: str) -> dict:
 
 @dataclass
 class AgentPolicy:
-    """Agent i's decentralised policy: its observation and omega in, its torques out. The layers are numpy
-    arrays (step() needs nothing else); `trunk` and `head`, the torch modules, are built on first use."""
+    """Agent i's decentralised policy: its observation and omega in, its torques out, in numpy only (the layers
+    are float32 arrays; deploy never imports torch). `policy(obs_i, omega)` is the Python user's call; `step` the
+    policy node's per-message hot path; core.networks.agent_modules(policy) builds torch modules of the same layers
+    (evaluation, ONNX export). Every path prepares its inputs by the same rules (`inputs`): the manifest's
+    observation clip, and omega refused unless it is a point of the simplex (deploy.omega.validate)."""
 
     manifest: dict
     index: int
     spec: AgentSpec
     layers: tuple = field(repr=False, compare=False)  # ((W [out, in], b [out]) float32): the trunk's Linears, the head
     _step_inputs: tuple | None = field(default=None, repr=False, compare=False)  # built by the first step()
-    _modules: tuple | None = field(default=None, repr=False, compare=False)  # (trunk, head), built on first use
-
-    @property
-    def trunk(self):
-        return self._torch_modules()[0]
-
-    @property
-    def head(self):
-        return self._torch_modules()[1]
-
-    def _torch_modules(self):
-        if self._modules is None:
-            import torch
-            from moma_ac.core.networks import load_linears, mlp_trunk
-
-            trunk = mlp_trunk(self.layers[0][0].shape[1], tuple(w.shape[0] for w, _ in self.layers[:-1]))
-            head = torch.nn.Linear(self.layers[-1][0].shape[1], self.layers[-1][0].shape[0])
-            load_linears([*list(trunk)[::2], head], self.layers)
-            self._modules = (trunk.eval(), head.eval())
-        return self._modules
+    _batch_plan: tuple | None = field(default=None, repr=False, compare=False)  # [(W^T, b)], built by the first call
+    _clip: tuple | None = field(default=None, repr=False, compare=False)  # taskspec.clip_bounds(spec), on first use
 
     @property
     def input_obs_dim(self) -> int:
@@ -155,21 +141,68 @@ class AgentPolicy:
     def omega_dim(self) -> int:
         return int(self.manifest["omega_dim"])
 
-    def torch_forward(self, obs, w):
-        """[B, input_obs_dim] and [B, d] torch tensors -> [B, act_dim]: networks.agent_action."""
-        from moma_ac.core.networks import agent_action
+    def inputs(self, obs_i, omega) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The one preparation of this agent's inputs, whatever runs it (__call__, core's torch evaluation; the
+        policy node does the same per message: ObservationDecoder clips and pads, omega.validate checks each omega
+        as it arrives; the ONNX graph clips with the same constants and OnnxAgent checks omega before running it).
 
-        return agent_action(self.trunk, self.head, obs, w)
+        obs_i [obs_dim] or [B, obs_dim] (the agent's own observation, or padded to input_obs_dim: the padding is
+        ignored), any float dtype, finite; omega [d] or [B, d] (one row is used for every observation), checked by
+        deploy.omega.validate (a point of the simplex, never normalised). Returns (x [B, input_obs_dim] float32:
+        the observation clipped to the manifest's observation_clip, zero padded; w [B, d] float32; single: obs_i
+        was one observation). Raises MomaError naming the problem."""
+        obs = np.asarray(obs_i)
+        single = obs.ndim == 1
+        if obs.ndim not in (1, 2) or obs.shape[-1] not in (self.spec.obs_dim, self.input_obs_dim):
+            raise MomaError(f"agent {self.index} observation has shape {list(obs.shape)}, expected [{self.spec.obs_dim}] "
+                            f"or [B, {self.spec.obs_dim}] (or padded to {self.input_obs_dim})")
+        obs = np.atleast_2d(obs)[:, : self.spec.obs_dim]
+        if not np.isfinite(obs).all():
+            raise MomaError(NONFINITE_OBSERVATION)
+        w = np.atleast_2d(validate_omega(omega, self.omega_dim))
+        if w.shape[0] != obs.shape[0]:
+            if w.shape[0] != 1:
+                raise MomaError(f"omega has {w.shape[0]} rows for {obs.shape[0]} observations")
+            w = np.broadcast_to(w, (obs.shape[0], w.shape[1]))
+        if self._clip is None:
+            self._clip = clip_bounds(self.spec)
+        x = np.zeros((obs.shape[0], self.input_obs_dim), dtype=np.float32)
+        x[:, : self.spec.obs_dim] = clip_observation(obs, self._clip)
+        return x, np.ascontiguousarray(w, dtype=np.float32), single
+
+    def forward(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """x [B, input_obs_dim], w [B, d] float32 as `inputs` returns them -> actions [B, act_dim] float32: the
+        layers of networks.agent_action (x W^T + b, ReLU, ..., tanh) as batched float32 matmuls."""
+        if self._batch_plan is None:
+            self._batch_plan = tuple((np.ascontiguousarray(wt.T), b.copy()) for wt, b in self.layers)
+        h = np.concatenate([x, w], axis=1)
+        *hidden, (head_weight_t, head_bias) = self._batch_plan
+        for weight_t, bias in hidden:
+            h = h @ weight_t
+            h += bias
+            np.maximum(h, 0.0, out=h)
+        h = h @ head_weight_t
+        h += head_bias
+        return np.tanh(h, out=h)
+
+    def __call__(self, obs_i, omega) -> np.ndarray:
+        """obs_i [obs_dim] or [B, obs_dim] (own size or padded), omega [d] or [B, d] -> action [act_dim] or
+        [B, act_dim] float32, in numpy. The observation is clipped to the manifest's observation_clip, as the policy
+        node and the ONNX graph clip it; omega must be a point of the simplex (d finite values >= 0 summing to 1):
+        anything else, [0.8, 0.8] included, raises MomaError, as the node and the sim refuse it (`inputs`)."""
+        x, w, single = self.inputs(obs_i, omega)
+        a = self.forward(x, w)
+        return a[0] if single else a
 
     def step(self, obs_padded: np.ndarray, omega_f32: np.ndarray) -> np.ndarray:
         """The node's per-message hot path: one padded float32 observation [input_obs_dim] and omega [d]
-        already validated (ObservationDecoder, preferences.validate) -> action [act_dim] float32.
+        already checked (ObservationDecoder, deploy.omega.validate) -> action [act_dim] float32.
 
-        The same layers as agent_action (x W^T + b, ReLU, ..., tanh), in numpy on preallocated float32
-        buffers: equal to __call__ up to float32 round-off (tested), not bit for bit (another BLAS). Why
-        not torch: between two messages the other processes evict this one's caches, and torch's
-        per-op dispatch is costly cold: with the caches flushed between calls the torch module path takes
-        ~250 us and this one ~50 us (warm ~70 / ~20 us; bench/policy_step.py)."""
+        The same layers as __call__ on preallocated float32 buffers, one row: equal to it up to float32
+        round-off (tested), not bit for bit (a matrix-vector product instead of a matrix product). Why not
+        torch: between two messages the other processes evict this one's caches, and torch's per-op dispatch is
+        costly cold: with the caches flushed between calls the torch module path takes ~250 us and this one
+        ~50 us (warm ~70 / ~20 us; bench/policy_step.py)."""
         if self._step_inputs is None:
             self._step_inputs = self._step_plan()
         x, hidden, (head_weight_t, head_bias, head_buf) = self._step_inputs
@@ -191,27 +224,6 @@ class AgentPolicy:
             return np.ascontiguousarray(w.T), b.copy(), np.zeros(w.shape[0], dtype=np.float32)
         hidden = [layer(w, b) for w, b in self.layers[:-1]]
         return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(*self.layers[-1])
-
-    def __call__(self, obs_i, omega) -> np.ndarray:
-        """obs_i [obs_dim] or [B, obs_dim] (own size or padded), omega [d] or [B, d] -> action [.., act_dim]."""
-        obs = np.asarray(obs_i, dtype=np.float32)
-        w = np.asarray(omega, dtype=np.float32)
-        single = obs.ndim == 1
-        obs, w = np.atleast_2d(obs), np.atleast_2d(w)
-        if obs.shape[1] not in (self.spec.obs_dim, self.input_obs_dim):
-            raise MomaError(f"agent {self.index} observation has {obs.shape[1]} values, expected {self.spec.obs_dim}")
-        if w.shape[1] != self.omega_dim:
-            raise MomaError(f"omega has {w.shape[1]} values, expected {self.omega_dim}")
-        if obs.shape[1] < self.input_obs_dim:
-            obs = np.pad(obs, ((0, 0), (0, self.input_obs_dim - obs.shape[1])))
-        if w.shape[0] != obs.shape[0]:
-            w = np.broadcast_to(w, (obs.shape[0], w.shape[1]))
-        import torch
-
-        with torch.no_grad():
-            a = self.torch_forward(torch.from_numpy(np.ascontiguousarray(obs)),
-                                   torch.from_numpy(np.ascontiguousarray(w))).numpy()
-        return a[0] if single else a
 
 
 def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> AgentPolicy:
@@ -281,10 +293,11 @@ def load_team(bundle: str | Path) -> list[AgentPolicy]:
 
 
 def team_policy(agents: list[AgentPolicy], per_message: bool = False):
-    """Evaluation policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d].
+    """Policy of a whole team built from decentralised agents: obs [B, n, o], w [B, d], in numpy.
 
     per_message: each row through AgentPolicy.step, one agent at a time: exactly what the policy nodes
-    compute (the ROS parity test's offline side), instead of one batched torch call per agent."""
+    compute (the ROS parity test's offline side), instead of one batched call per agent (AgentPolicy.__call__).
+    moma-eval's figures come from core.evaluation.bundle_team_policy (torch, bit-identical to the training actor)."""
     act_dim = max(a.spec.act_dim for a in agents)
 
     def policy(obs: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from array import array
 import numpy as np
 
 from moma_ac.util.errors import MomaError
-from moma_ac.deploy.taskspec import AgentSpec
+from moma_ac.deploy.taskspec import NONFINITE_OBSERVATION, AgentSpec, clip_bounds, clip_observation
 
 
 def observation_fields(spec: AgentSpec, joint_qpos: dict[str, float], joint_qvel: dict[str, float]):
@@ -46,8 +46,7 @@ class ObservationDecoder:
 
     def __init__(self, spec: AgentSpec, input_dim: int):
         self.spec, self.input_dim = spec, input_dim
-        self._low = np.array([lo for lo, _ in spec.clip])
-        self._high = np.array([hi for _, hi in spec.clip])
+        self._bounds = clip_bounds(spec)  # the manifest's clip, as every other path applies it
         self._cache_names: tuple | None = None
         self._cache_index: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -75,9 +74,9 @@ class ObservationDecoder:
         pos, vel = as_float64(position), as_float64(velocity)
         values = np.where(is_vel, vel[rows], pos[rows])
         if not np.isfinite(values).all():
-            raise MomaError("observation has NaN/inf in an observed field")
+            raise MomaError(NONFINITE_OBSERVATION)
         out = np.zeros(self.input_dim, dtype=np.float32)
-        out[: len(values)] = np.minimum(np.maximum(values, self._low), self._high)
+        out[: len(values)] = clip_observation(values, self._bounds)
         return out
 
 

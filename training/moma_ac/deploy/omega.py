@@ -51,19 +51,47 @@ def equally_spaced(n: int, n_objectives: int) -> np.ndarray:
     return w / w.sum(axis=1, keepdims=True)
 
 
+SIMPLEX_ATOL = 1e-5  # |sum(omega) - 1| allowed: float32 round-off of a point of the simplex (d * 6e-8), not a typo
+
+
+def _fmt(w: np.ndarray) -> list:
+    return [round(float(x), 6) for x in w]
+
+
 def validate(omega, n_objectives: int) -> np.ndarray:
-    """Check a user preference (right length, finite, >= 0, sum > 0) and normalise it to sum 1."""
-    w = np.asarray(omega, dtype=np.float64).reshape(-1)
+    """The one rule for a preference omega, on every path (AgentPolicy.__call__, OnnxAgent, the policy node, the
+    sim, moma-pref, moma-dashboard, moma-stack --preference): n_objectives finite values >= 0 that sum to 1
+    (within SIMPLEX_ATOL, float32 round-off). An omega off the simplex ([0.8, 0.8], [2, 6]) is refused, never
+    normalised: what an agent acts with is what was asked for. Returns omega as given, float64 (the same shape:
+    [d], or [B, d] checked row by row); raises MomaError naming the problem (one line; a batch names the row)."""
+    w = np.asarray(omega, dtype=np.float64)
+    if w.ndim > 2:
+        raise MomaError(f"preference has shape {list(w.shape)}: give [{n_objectives}] values or [B, {n_objectives}] rows")
+    rows = w if w.ndim == 2 else w.reshape(1, -1)
+    if rows.shape[1] == n_objectives and np.isfinite(rows).all() and (rows >= 0).all() \
+            and (np.abs(rows.sum(axis=1) - 1.0) <= SIMPLEX_ATOL).all():  # the common case, vectorised
+        return w if w.ndim == 2 else rows[0]
+    for k, row in enumerate(rows):
+        problem = _problem(row, n_objectives)
+        if problem:
+            raise MomaError(f"{'' if w.ndim < 2 else f'row {k}: '}preference {_fmt(row)} {problem}")
+    raise AssertionError("unreachable: some row failed the vectorised check")
+
+
+def _problem(w: np.ndarray, n_objectives: int) -> str:
+    """Why w [k] is not an omega of n_objectives ('' if it is)."""
     if w.shape[0] != n_objectives:
-        raise MomaError(f"preference has {w.shape[0]} values, expected {n_objectives}")
+        return f"has {w.shape[0]} values, expected {n_objectives}"
     if not np.all(np.isfinite(w)):
-        raise MomaError("preference has NaN or inf values")
+        return "has NaN or inf values"
     if np.any(w < 0):
-        raise MomaError("preference has negative values")
-    total = w.sum()
+        return "has negative values"
+    total = float(w.sum())
     if not total > 0:
-        raise MomaError("preference sums to zero")
-    return w / total
+        return "sums to zero, not 1 (omega is a point of the simplex)"
+    if abs(total - 1.0) > SIMPLEX_ATOL:
+        return f"sums to {total:.6g}, not 1 (omega is a point of the simplex; {_fmt(w / total)} has these proportions)"
+    return ""
 
 
 def check_region(omega: np.ndarray, low, high) -> None:
@@ -71,7 +99,7 @@ def check_region(omega: np.ndarray, low, high) -> None:
     low[i] <= omega[i] <= high[i] for every objective (one value = every objective)."""
     lo = np.broadcast_to(np.asarray(low, dtype=np.float64), omega.shape)
     hi = np.broadcast_to(np.asarray(high, dtype=np.float64), omega.shape)
-    if np.any(omega < lo - 1e-9) or np.any(omega > hi + 1e-9):
+    if np.any(omega < lo - SIMPLEX_ATOL) or np.any(omega > hi + SIMPLEX_ATOL):  # validate's round-off allowance
         raise MomaError(f"omega {np.round(omega, 4).tolist()} is outside the allowed region "
                         f"(omega_min {lo.tolist()}, omega_max {hi.tolist()})")
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class AgentSpec:
@@ -52,3 +54,21 @@ class TaskSpec:
     @property
     def act_dims(self) -> tuple[int, ...]:
         return tuple(a.act_dim for a in self.agents)
+
+
+NONFINITE_OBSERVATION = "observation has NaN/inf in an observed field"
+
+
+def clip_bounds(spec: AgentSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) float64 [obs_dim]: the observation clip of `spec` (a bundle's manifest `observation_clip`; None
+    or inf = unbounded). The one source of the clip: ObservationDecoder (the policy node), AgentPolicy.inputs
+    (AgentPolicy.__call__, evaluation) and the ONNX graph's constants (core.onnx_export) all take it from here."""
+    bounds = np.array([[-np.inf if lo is None else lo, np.inf if hi is None else hi] for lo, hi in spec.clip],
+                      dtype=np.float64).reshape(-1, 2)
+    return np.ascontiguousarray(bounds[:, 0]), np.ascontiguousarray(bounds[:, 1])
+
+
+def clip_observation(values: np.ndarray, bounds: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """values [..., obs_dim] clipped to clip_bounds' (low, high), elementwise: min(max(x, low), high). float64 and
+    float32 inputs agree after rounding to float32 (rounding is monotone), so every path gives the same input."""
+    return np.minimum(np.maximum(values, bounds[0]), bounds[1])

@@ -208,7 +208,8 @@ class PolicyNode(LifecycleNode):
         if entry is None:
             raise MomaError(f"bundle {str(path)!r} has no ONNX files (moma-export --onnx)")
         onnx, n = OnnxAgent(f"{path}/{entry['file']}", entry["sha256"]), policy.spec.obs_dim
-        return lambda obs, omega: onnx.step(obs[:n], omega)  # the graph clips and pads by itself
+        # the graph clips and pads by itself; omega was checked when it arrived (set_omega), as for AgentPolicy.step
+        return lambda obs, omega: onnx.run(obs[None, :n], omega[None])[0]
 
     def _set_policy(self, policy: bundles.AgentPolicy, step_fn) -> None:
         # one assignment swaps everything the observation callback uses: atomic between two steps. The
@@ -230,9 +231,9 @@ class PolicyNode(LifecycleNode):
         if stamp < self.last_stamp and stamp != 0:
             self.counters.count("rejected_stale_observations")
             return
-        policy, decoder, out, step = self.active
+        out = self.active[2]  # the answer message of the policy act() uses (one callback: no swap in between)
         try:
-            obs = decoder.decode(msg.name, msg.position, msg.velocity)
+            control = self.act(msg)
         except MomaError as e:
             self.counters.count("rejected_observations")
             self.get_logger().warn(f"observation rejected: {e}", throttle_duration_sec=1.0)
@@ -241,12 +242,18 @@ class PolicyNode(LifecycleNode):
         out.header.stamp = msg.header.stamp
         out.sim_run = msg.sim_run
         out.preference = self.omega_field
-        control = step(obs, self.omega_f32)
         out.control = to_float64_field(control)
         self.pub.publish(out)
         if self.command_pub is not None:  # ros2_control's forward command controllers: data only, joint order
             self.command_msg.data = to_float64_field(self.command_gains * control)
             self.command_pub.publish(self.command_msg)
+
+    def act(self, msg: AgentObservation) -> np.ndarray:
+        """The node's step: an observation message -> the normalised control it answers with, by moma_ac.deploy's
+        rules: ObservationDecoder (the manifest's observation clip, taskspec.clip_bounds; zero padding), then the
+        backend's forward pass with the omega set_omega accepted. MomaError for a message it cannot use."""
+        _, decoder, _, step = self.active
+        return step(decoder.decode(msg.name, msg.position, msg.velocity), self.omega_f32)
 
     @property
     def omega(self) -> np.ndarray:
@@ -260,14 +267,19 @@ class PolicyNode(LifecycleNode):
 
     def on_preference(self, msg: Float32MultiArray) -> None:
         try:
-            omega = validate(msg.data, self.policy.omega_dim)
-            check_region(omega, self.omega_min, self.omega_max)
-            self.omega = omega
+            self.set_omega(msg.data)
         except MomaError as e:
             self.counters.count("rejected_preferences")
-            self.get_logger().warn(f"preference {list(msg.data)} rejected ({e}); keeping {self.omega.round(4).tolist()}")
+            self.get_logger().warn(f"{e}; keeping {self.omega.round(4).tolist()}")
             return
         self.get_logger().info(f"preference now {self.omega.round(4).tolist()}")
+
+    def set_omega(self, values) -> None:
+        """Act with omega `values` from the next observation on: moma_ac.deploy.omega's rule (d finite values >= 0
+        summing to 1, never normalised; the same MomaError as AgentPolicy.__call__), then this node's region."""
+        omega = validate(values, self.policy.omega_dim)
+        check_region(omega, self.omega_min, self.omega_max)
+        self.omega = omega
 
     def on_bundle(self, msg: String) -> None:
         if msg.data == self.bundle_path:  # the bundle it runs, announced again (the sim keeps it latched)
