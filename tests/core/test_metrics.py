@@ -73,6 +73,63 @@ def test_consistency_of_zero_eu_cs_is_nan():
     assert np.isnan(metrics.consistency(1.0, 0.0))
 
 
+@pytest.mark.parametrize("eum,eu_cs,ratio,gap", [
+    (90.0, 100.0, 0.9, 10.0),        # positive: the share of its front the policy delivers
+    (100.0, 100.0, 1.0, 0.0),        # as good as its front
+    (105.0, 100.0, 1.05, -5.0),      # EUM above EU_cs (its own omegas' returns beat the front there)
+    (-10.0, 100.0, -0.1, 110.0),     # mixed: eum < 0 < eu_cs, a negative share, still read "higher is better"
+    (-9.48, -1.0, None, 8.48),       # both negative: eum / eu_cs = 9.48 would read as a great policy
+    (-1.0, -9.48, None, -8.48),      # ... and this better one 0.105: the ratio turns over, so none
+    (5.0, -1.0, None, -6.0),         # mixed: eu_cs < 0 < eum
+    (0.0, 0.0, None, 0.0),           # zero: the ratio says nothing
+    (-3.0, 0.0, None, 3.0),
+    (0.0, 50.0, 0.0, 50.0),
+])
+def test_consistency_reads_the_same_way_for_any_sign(eum, eu_cs, ratio, gap):
+    """consistency = eum / eu_cs only where eu_cs > 0 (1 = as good as the front, less = worse, for any sign of
+    eum); elsewhere nan. consistency_gap = eu_cs - eum everywhere: 0 = as good as the front, more = worse."""
+    c = metrics.consistency(eum, eu_cs)
+    assert np.isnan(c) if ratio is None else c == pytest.approx(ratio)
+    assert metrics.consistency_gap(eum, eu_cs) == pytest.approx(gap)
+    m = metrics.derived_metrics({"eum": eum, "eu_cs": eu_cs, "consistency": eum / eu_cs if eu_cs else 0.0})
+    assert np.isnan(m["consistency"]) if ratio is None else m["consistency"] == pytest.approx(ratio)
+    assert m["consistency_gap"] == pytest.approx(gap)
+
+
+def test_a_worse_policy_never_reads_as_more_consistent():
+    """Over every sign: lowering eum at a fixed eu_cs never raises consistency and always raises the gap."""
+    for eu_cs in (-100.0, -1.0, 0.0, 1.0, 100.0):
+        eums = np.linspace(-200, 200, 41)
+        gaps = [metrics.consistency_gap(u, eu_cs) for u in eums]
+        ratios = np.array([metrics.consistency(u, eu_cs) for u in eums])
+        assert np.all(np.diff(gaps) < 0)
+        assert np.all(np.isnan(ratios)) if eu_cs <= 0 else np.all(np.diff(ratios) > 0)
+
+
+def test_all_metrics_gives_the_gap_beside_the_ratio_and_none_for_negative_utilities():
+    w = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0]])
+    front = np.array([[-10.0, -1.0], [-1.0, -10.0]])  # a short run: every utility negative
+    m = metrics.all_metrics(front, w, np.array([[-50.0, -50.0]] * 3))
+    assert m["eu_cs"] == pytest.approx((-1 - 5.5 - 1) / 3) and m["eum"] == pytest.approx(-50.0)
+    assert np.isnan(m["consistency"]) and m["consistency_gap"] == pytest.approx(m["eu_cs"] + 50.0)
+    assert set(m) == set(metrics.NAMES)
+    line = metrics.summary_line(m)
+    assert "consistency=nan" in line and f"consistency_gap={m['eu_cs'] + 50:.2f}" in line
+    # a record of the former definition (eum / eu_cs = 6.667 here, no gap) prints as the new one
+    old = {k: v for k, v in m.items() if k != "consistency_gap"} | {"consistency": m["eum"] / m["eu_cs"]}
+    assert metrics.summary_line(old) == line
+
+
+def test_a_positive_recorded_consistency_is_unchanged():
+    """The shipped bundles' and committed results' figures (eu_cs > 0): the same float as recorded."""
+    import json
+    from conftest import REPO
+    for b in ("HalfCheetah-2x3", "Hopper-3x1", "Walker2d-2x3"):
+        rec = json.loads((REPO / "bundles" / b / "metrics.json").read_text())
+        m = metrics.derived_metrics(rec)
+        assert m["consistency"] == rec["consistency"] and m["consistency_gap"] == rec["eu_cs"] - rec["eum"]
+
+
 def test_summary_line_names_every_metric():
     line = metrics.summary_line({k: 1.0 for k in metrics.NAMES} | {"cardinality": 3})
     assert [part.split("=")[0] for part in line.split()] == list(metrics.NAMES)

@@ -7,7 +7,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from moma_ac.core.metrics import NAMES
+from moma_ac.core.metrics import NAMES, derived_metrics
 
 from background import SHIPPED, finished, recorded_figures
 from conftest import BIN, REPO
@@ -20,7 +20,9 @@ def test_the_three_bundles_are_shipped_with_their_records():
         for f in ("metrics.json", "front.png", "per_omega.png", "TRAINING.md"):
             assert (b / f).is_file(), (b, f)
         manifest, recorded = json.loads((b / "manifest.json").read_text()), json.loads((b / "metrics.json").read_text())
-        assert {k: manifest["metrics"][k] for k in NAMES} == {k: recorded[k] for k in NAMES}, b
+        # recorded before consistency_gap existed: derived from their eum and eu_cs (consistency unchanged: eu_cs > 0)
+        manifest_metrics, recorded = derived_metrics(manifest["metrics"]), derived_metrics(recorded)
+        assert {k: manifest_metrics[k] for k in NAMES} == {k: recorded[k] for k in NAMES}, b
         assert f"eum {recorded['eum']:.2f}" in (b / "TRAINING.md").read_text(), b
 
 
@@ -49,11 +51,12 @@ def test_moma_eval_reproduces_recorded_metrics(bundle):
     the start of the suite (tests/helpers/background.py), at the thread count the figures were measured at."""
     cpu, recorded, expected = recorded_figures(bundle)
     got = json.loads((finished(f"eval:{bundle.name}") / "result.json").read_text())
-    assert set(NAMES) <= set(recorded)
+    assert set(NAMES) <= set(derived_metrics(recorded))
     if expected is None:
         print(f"{bundle.name}: no figures recorded on {cpu}: {', '.join(OTHER_CPU_KEYS)} within {OTHER_CPU_REL:.0%}")
     for k in NAMES if expected is not None else OTHER_CPU_KEYS:
-        want, rel = (expected[k], 1e-9) if expected is not None else (recorded[k], OTHER_CPU_REL)
+        want, rel = ((derived_metrics(expected)[k], 1e-9) if expected is not None
+                     else (derived_metrics(recorded)[k], OTHER_CPU_REL))
         assert got[k] == pytest.approx(want, rel=rel), (k, cpu)
 
 

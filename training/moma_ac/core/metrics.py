@@ -11,8 +11,13 @@ Pure functions of arrays; caveats:
   the mean over the same omegas of the best omega . v on the front. The front comes from the 100
   coverage-set omegas, the EUM returns from the 50 others, so EUM can exceed EU_cs slightly (it cannot
   when the 50 returns are front candidates too).
-- `consistency` = EUM / EU_cs: the share of what its own coverage set offers that the conditioned policy
-  delivers at each omega (1.0: every omega gets the best front point for itself).
+- `consistency_gap` = EU_cs - EUM: the utility the conditioned policy gives up, on average over the omegas,
+  against the best front point for each (0: every omega gets the best front point for itself; > 0: it falls
+  short). It reads the same whatever the utilities' signs, and is defined wherever both are.
+- `consistency` = EUM / EU_cs where EU_cs > 0, else nan: the share of what its own coverage set offers that the
+  conditioned policy delivers (1.0: as good as its front; below 1 it falls short, below 0 it delivers a negative
+  utility). A ratio reads that way only over a positive denominator: with EU_cs < 0 it turns over (eum -9.5,
+  eu_cs -1: 9.5, the worse the policy the larger) and at 0 it says nothing, so there only the gap is reported.
 """
 from __future__ import annotations
 
@@ -22,7 +27,8 @@ from moma_ac.deploy.omega import equally_spaced
 
 HV_REFERENCE = -1000.0
 UTILITY_WEIGHTS = 50  # the paper's n in EUM (and the omegas EU_cs averages over)
-NAMES = ("eum", "eu_cs", "consistency", "hv", "cardinality", "sparsity")  # every place that shows metrics
+NAMES = ("eum", "eu_cs", "consistency", "consistency_gap", "hv", "cardinality", "sparsity")  # every place that shows metrics
+DERIVED = ("consistency", "consistency_gap")  # functions of eum and eu_cs (derived_metrics)
 
 
 def pareto_front(points: np.ndarray) -> np.ndarray:
@@ -79,8 +85,25 @@ def sparsity(front: np.ndarray) -> float:
 
 
 def consistency(eum_value: float, eu_cs: float) -> float:
-    """EUM / EU_cs (nan when EU_cs is 0: the ratio says nothing then)."""
-    return float(eum_value / eu_cs) if eu_cs != 0 else float("nan")
+    """EUM / EU_cs where EU_cs > 0; nan where EU_cs <= 0 (or either is nan): a ratio over a negative EU_cs
+    grows as the policy gets worse, over 0 it says nothing. `consistency_gap` is defined there too."""
+    eum_value, eu_cs = float(eum_value), float(eu_cs)
+    return eum_value / eu_cs if eu_cs > 0 else float("nan")
+
+
+def consistency_gap(eum_value: float, eu_cs: float) -> float:
+    """EU_cs - EUM: the mean utility the conditioned policy gives up against its own front (0 = none), for any
+    sign of the utilities (nan where either is nan)."""
+    return float(eu_cs) - float(eum_value)
+
+
+def derived_metrics(m: dict) -> dict:
+    """`m` with consistency and consistency_gap (re)computed from its eum and eu_cs: a record written before
+    the gap existed, or with the former consistency (eum / eu_cs for any sign), reads as a new one. Returned
+    unchanged without eum or eu_cs."""
+    if m.get("eum") is None or m.get("eu_cs") is None:
+        return m
+    return {**m, "consistency": consistency(m["eum"], m["eu_cs"]), "consistency_gap": consistency_gap(m["eum"], m["eu_cs"])}
 
 
 def all_metrics(front: np.ndarray, utility_weights: np.ndarray, utility_returns: np.ndarray) -> dict[str, float]:
@@ -91,11 +114,15 @@ def all_metrics(front: np.ndarray, utility_weights: np.ndarray, utility_returns:
         u, cs = float("nan"), expected_utility(front)
     else:
         u, cs = eum(utility_weights, utility_returns), expected_utility(front, weights=utility_weights)
-    return {"eum": u, "eu_cs": cs, "consistency": consistency(u, cs), "hv": hypervolume(front),
+    return {"eum": u, "eu_cs": cs, "consistency": consistency(u, cs), "consistency_gap": consistency_gap(u, cs),
+            "hv": hypervolume(front),
             "cardinality": cardinality(front), "sparsity": sparsity(front)}
 
 
 def summary_line(m: dict) -> str:
-    """One line with every metric, the names as stored (for the CLIs' output)."""
-    return (f"eum={m['eum']:.2f} eu_cs={m['eu_cs']:.2f} consistency={m['consistency']:.3f} hv={m['hv']:.4g} "
+    """One line with every metric, the names as stored (for the CLIs' output); consistency and its gap derived
+    from eum and eu_cs (derived_metrics), so an older record prints as a new one."""
+    m = derived_metrics(m)
+    return (f"eum={m['eum']:.2f} eu_cs={m['eu_cs']:.2f} consistency={m['consistency']:.3f} "
+            f"consistency_gap={m['consistency_gap']:.2f} hv={m['hv']:.4g} "
             f"cardinality={m['cardinality']} sparsity={m['sparsity']:.4g}")

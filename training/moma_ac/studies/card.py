@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from moma_ac.core.algos import make_config
+from moma_ac.core.metrics import derived_metrics
 
 
 def training_command(cfg: dict) -> str:
@@ -41,9 +42,12 @@ def training_card(cfg: dict, rows: list[dict], metrics: dict, bundle_out: str, r
     if rows:
         lines += ["", f"Evaluations during training (coverage set: {run['eval_weights']} omegas; EUM: "
                   f"{run.get('utility_weights', 50)} omegas; {run['eval_episodes']} episodes each):", "",
-                  "| step | eum | eu_cs | consistency | hv | cardinality | wall s |", "|---|---|---|---|---|---|---|"]
+                  "| step | eum | eu_cs | consistency | consistency_gap | hv | cardinality | wall s |",
+                  "|---|---|---|---|---|---|---|---|"]
         lines += [f"| {r['step']} | {_cell(r, 'eum', '.1f')} | {_cell(r, 'eu_cs', '.1f')} | {_cell(r, 'consistency', '.3f')} "
-                  f"| {r['hv']:.4g} | {r['cardinality']} | {r.get('wall_s', '')} |" for r in rows]
+                  f"| {_cell(r, 'consistency_gap', '.1f')} | {r['hv']:.4g} | {r['cardinality']} | {r.get('wall_s', '')} |"
+                  for r in map(derived_metrics, rows)]
+        lines += ["", CONSISTENCY_NOTE]
     if metrics:
         lines += ["", bundle_metrics_paragraph(metrics, plots)]
     return "\n".join(lines) + "\n"
@@ -53,14 +57,20 @@ def _cell(row: dict, key: str, spec: str) -> str:
     return format(row[key], spec) if key in row else "—"  # evaluations recorded before the metric existed
 
 
+CONSISTENCY_NOTE = ("consistency = eum / eu_cs where eu_cs > 0 (nan otherwise: over a negative eu_cs the ratio grows as "
+                    "the policy gets worse); consistency_gap = eu_cs - eum, the utility given up against the front, for "
+                    "any sign.")
+
+
 BUNDLE_PARAGRAPH = "This bundle ("
 
 
 def bundle_metrics_paragraph(metrics: dict, plots: bool = True) -> str:
     """The card's last paragraph: the bundle's own metrics (rewritten when `moma-eval --record` re-records them)."""
+    metrics = derived_metrics(metrics)
     values = ", ".join(f"{k} {_cell(metrics, k, spec)}" for k, spec in
-                       (("eum", ".2f"), ("eu_cs", ".2f"), ("consistency", ".3f"), ("hv", ".4g"), ("cardinality", "d"),
-                        ("sparsity", ".4g")))
+                       (("eum", ".2f"), ("eu_cs", ".2f"), ("consistency", ".3f"), ("consistency_gap", ".2f"), ("hv", ".4g"),
+                        ("cardinality", "d"), ("sparsity", ".4g")))
     if not plots:
         return f"{BUNDLE_PARAGRAPH}the run's last evaluation, `manifest.json` metrics): {values} (eum: the paper's EUM)."
     return (f"{BUNDLE_PARAGRAPH}`metrics.json`, `front.png`, `per_omega.png`; `moma-eval` reproduces them at `--threads "

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from moma_ac.core.algos import OUTER_LOOP, make_config
 from moma_ac.util.io import atomic_write_json
-from moma_ac.core.metrics import NAMES
+from moma_ac.core.metrics import NAMES, derived_metrics
 from moma_ac.util.run_lock import RunInUse, RunLock
 
 IN_USE = "in_use"  # a run_job result: the run is claimed by another process; the message
@@ -79,7 +79,7 @@ def _train(job: Job) -> dict:
                         algo=job.algo)
             atomic_write_json(Path(job.out) / "overestimation.json", res)
     return {"task": job.task, "algo": job.algo, "method": job.method or job.algo, "seed": job.seed, "steps": job.steps,
-            **{k: row[k] for k in NAMES}}
+            **{k: derived_metrics(row)[k] for k in NAMES}}
 
 
 def jobs_for(root, tasks, algos, seeds: int, steps: int, name: str | None = None, **kw) -> list[Job]:
