@@ -39,7 +39,7 @@ if [ "$1" = check ]; then
   name=${2:?usage: run.sh check NAME}; run=runs/bundle-study/$name; keep=results/bundle-study/runs/$name
   [ -d "$run/checkpoint" ] || { echo "run.sh: error: no checkpoint in $run" >&2; exit 2; }
   mkdir -p "$keep"; cp "$run"/config.json "$run"/metrics.csv "$run"/metrics.json "$keep"/
-  moma-export "$run" --out "runs/bundle-study/$name-bundle"
+  moma-export "$run" --out "runs/bundle-study/$name-bundle" --force  # the previous check's bundle, if any
   python scripts/episodes_per_omega.py "runs/bundle-study/$name-bundle" --gammas 0.99 0.995 0.999 1 \
     | tee "$keep/episodes_per_omega.txt"
   exec moma-eval "runs/bundle-study/$name-bundle" --threads 1 --json "$keep/eval.json"

@@ -4,15 +4,19 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from moma_ac.core.metrics import NAMES, summary_line
-from moma_ac.core.runs import load_run_actor, write_bundle_evaluation
+from moma_ac.core.metrics import NAMES, derived_metrics, summary_line
+from moma_ac.core.runs import export_target, load_run_actor, write_bundle_evaluation
 from moma_ac.deploy import bundle
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-export", description=__doc__)
     p.add_argument("run", help="run directory written by moma-train")
-    p.add_argument("--out", required=True, help="bundle directory to write (replaced atomically)")
+    p.add_argument("--out", required=True, help="bundle directory to write: a new or empty directory (RUN/bundle too), "
+                   "or with --force a previous bundle, replaced atomically; never a file, a directory of other files, "
+                   "a run directory or one holding the run (refused before anything is written)")
+    p.add_argument("--force", action="store_true", help="replace the previous bundle at --out (only a bundle: a "
+                   "directory whose manifest.json says so)")
     p.add_argument("--evaluate", action="store_true",
                    help="evaluate the exported weights (100 + 50 omegas x 5 episodes, 1 thread) and record those metrics, "
                         "metrics.json, front.png and per_omega.png in the bundle (default: the run's last evaluation; its "
@@ -21,8 +25,9 @@ def main(argv=None) -> int:
                    help="also write agent_<i>.onnx per agent (inputs obs [B, obs_dim], omega [B, d]; output action "
                         "[B, act_dim]), listed in the manifest with their sha256")
     args = p.parse_args(argv)
+    export_target(Path(args.run), Path(args.out), force=args.force)  # refused before anything is read or written
     actor, spec, cfg, state = load_run_actor(Path(args.run))
-    last = state["rows"][-1] if state.get("rows") else {}
+    last = derived_metrics(state["rows"][-1]) if state.get("rows") else {}
     metrics = {k: last[k] for k in NAMES if k in last}
     if last:
         metrics.update(step=last["step"], eval_weights=cfg["run"]["eval_weights"],

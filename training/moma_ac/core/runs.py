@@ -5,14 +5,49 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from moma_ac.core import checkpoint, testbed
-from moma_ac.core.algos import config_from_record, make_algo
 from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json
 
 
+RUN_MARKERS = ("config.json", "checkpoint", "metrics.csv")  # what makes a directory a training run's
+
+
+def is_run_dir(path: Path) -> bool:
+    """A training run's directory (moma-train --out): it holds config.json, checkpoint/ or metrics.csv."""
+    return Path(path).is_dir() and any((Path(path) / m).exists() for m in RUN_MARKERS)
+
+
+def export_target(run_dir: Path, out: Path, force: bool = False) -> Path:
+    """Where `moma-export RUN --out OUT` may write its bundle (OUT resolved), or a MomaError naming why not; it
+    checks before anything is written. OUT may be a new path (`RUN/bundle` too), an empty directory, or with
+    `force` a previous bundle (its manifest says so). Never a file or a link, a directory of other files, a run
+    directory, the run or a directory holding it, nor anything the run already holds."""
+    from moma_ac.deploy import bundle
+
+    run, given = Path(run_dir).resolve(), Path(out)
+    if given.is_symlink():
+        raise MomaError(f"--out {str(out)!r} is a symbolic link: name the directory itself")
+    target = given.resolve()
+    if target == run or run.is_relative_to(target):
+        raise MomaError(f"--out {str(out)!r} {'is' if target == run else 'holds'} the run {str(run_dir)!r}: "
+                        "exporting there would replace it; choose a new directory (e.g. RUN/bundle)")
+    if is_run_dir(target):
+        raise MomaError(f"--out {str(out)!r} is a training run's directory (it holds "
+                        f"{', '.join(m for m in RUN_MARKERS if (target / m).exists())}); choose a new directory")
+    if target.is_relative_to(run) and target.exists() and not bundle.is_bundle(target):
+        raise MomaError(f"--out {str(out)!r} is something the run {str(run_dir)!r} holds; choose a new directory")
+    if (problem := bundle.replaceable(target)) is not None:
+        raise MomaError(f"--out {problem}: moma-export replaces only a previous bundle; choose a new directory")
+    if target.is_dir() and any(target.iterdir()) and not force:
+        raise MomaError(f"--out {str(out)!r} already holds a bundle: pass --force to replace it")
+    return target
+
+
 def load_run(run_dir: Path):
     """(algo with trained networks, spec, config, state) of a run directory."""
+    from moma_ac.core import checkpoint, testbed  # torch: imported here, so that export_target answers at once
+    from moma_ac.core.algos import config_from_record, make_algo
+
     cfg_path = run_dir / "config.json"
     if not cfg_path.is_file():
         raise MomaError(f"{str(run_dir)!r} is not a run directory (no config.json)")

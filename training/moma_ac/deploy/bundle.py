@@ -45,13 +45,38 @@ def sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def is_bundle(path: str | Path) -> bool:
+    """Whether `path` is a directory whose manifest.json says it is a bundle (its format is FORMAT)."""
+    try:
+        m = json.loads((Path(path) / MANIFEST).read_bytes())
+    except (OSError, ValueError):
+        return False
+    return isinstance(m, dict) and m.get("format") == FORMAT
+
+
+def replaceable(out: str | Path) -> str | None:
+    """Why writing a bundle at `out` would replace what no bundle writer wrote (a file, a directory with files
+    that is not a bundle), or None: `out` is absent, an empty directory or a bundle."""
+    out = Path(out)
+    if out.is_symlink():
+        return f"{str(out)!r} is a symbolic link (name the directory it points to)"
+    if out.exists() and not out.is_dir():
+        return f"{str(out)!r} is a file, not a bundle directory"
+    if out.is_dir() and any(out.iterdir()) and not is_bundle(out):
+        return f"{str(out)!r} holds files and is not a bundle (no {FORMAT} {MANIFEST})"
+    return None
+
+
 def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
            config: dict | None = None, metrics: dict | None = None, front: list | None = None) -> Path:
     """Write a bundle atomically (temp dir + rename). `actor`: anything with `agent_modules(i)` and
-    `hidden` (MultiHeadActor, IND's IndependentActors). Returns its path."""
+    `hidden` (MultiHeadActor, IND's IndependentActors). Returns its path. It replaces a previous bundle at
+    `out`, never anything else (BundleError: `replaceable`)."""
     from safetensors.torch import save as st_save
 
     out = Path(out)
+    if (problem := replaceable(out)) is not None:
+        raise BundleError(f"will not write the bundle there: {problem}")
     tmp = new_temp_dir(out)
     agents = []
     for i, a in enumerate(spec.agents):
