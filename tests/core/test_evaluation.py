@@ -78,7 +78,11 @@ def test_eum_set_is_the_policy_conditioned_on_each_of_50_omegas():
     w, v = cs.utility_weights, cs.utility_returns
     assert m["eum"] == pytest.approx(np.mean([w[i] @ v[i] for i in range(50)]), rel=1e-12)
     assert m["eu_cs"] == pytest.approx(np.mean([(cs.front @ w[i]).max() for i in range(50)]), rel=1e-12)
-    assert m["consistency"] == pytest.approx(m["eum"] / m["eu_cs"], rel=1e-12)
+    assert m["consistency_gap"] == pytest.approx(m["eu_cs"] - m["eum"], rel=1e-12)
+    if m["eu_cs"] > 0:  # the ratio reads as a fraction of eu_cs only over a positive eu_cs
+        assert m["consistency"] == pytest.approx(m["eum"] / m["eu_cs"], rel=1e-12)
+    else:
+        assert np.isnan(m["consistency"])
     assert set(m) == set(metrics.NAMES)
 
 

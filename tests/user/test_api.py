@@ -19,8 +19,9 @@ def test_the_readmes_python_example_runs_as_written():
         proc = subprocess.run([sys.executable, "-c", block], cwd=REPO, capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr
         # the example prints each agent's vector reward: two objectives per agent, finite
-        rewards = re.findall(r"'(agent_\d)': array\(\[\s*(-?[\d.e+-]+),\s*(-?[\d.e+-]+)\]\)", proc.stdout)
-        assert len(rewards) == 2, proc.stdout
+        rewards = dict(re.findall(r"'(agent_\d)': array\(\[([^\]]*)\]\)", proc.stdout))
+        assert sorted(rewards) == ["agent_0", "agent_1"], proc.stdout
+        assert all(len([float(v) for v in r.split(",")]) == 2 for r in rewards.values()), proc.stdout
 
 
 def test_every_public_name_resolves_and_is_documented():

@@ -40,6 +40,9 @@ _API = {
     "Trainer": ("moma_ac.core.training", "Trainer"),
     "RunConfig": ("moma_ac.core.training", "RunConfig"),
     "TD3Config": ("moma_ac.core.algos", "TD3Config"),
+    "make_config": ("moma_ac.core.algos", "make_config"),
+    "METRIC_NAMES": ("moma_ac.core.metrics", "NAMES"),
+    "summary_line": ("moma_ac.core.metrics", "summary_line"),
     "DDPGConfig": ("moma_ac.core.algos", "DDPGConfig"),
     "evaluate": ("moma_ac.core.evaluation", "evaluate"),
     "MomaError": ("moma_ac.util.errors", "MomaError"),
@@ -47,7 +50,9 @@ _API = {
 __all__ = sorted(_API) + ["__version__"]
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; at run time each name is imported on first use
-    from moma_ac.core.algos import DDPGConfig, TD3Config
+    from moma_ac.core.algos import DDPGConfig, TD3Config, make_config
+    from moma_ac.core.metrics import NAMES as METRIC_NAMES
+    from moma_ac.core.metrics import summary_line
     from moma_ac.core.evaluation import evaluate
     from moma_ac.core.testbed import TASKS, task_spec
     from moma_ac.core.testbed import make as make_env

@@ -41,7 +41,7 @@ from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, O
 from std_srvs.srv import SetBool, Trigger
 
 from moma_ac.deploy import bundle as bundles, scene
-from moma_ac.core import testbed
+import moma_ac
 from moma_ac.util.errors import MomaError
 from moma_ac.deploy.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
 from moma_ac.deploy.omega import validate
@@ -62,7 +62,7 @@ class SimNode(Node):
             raise StartupError("use_sim_time is not allowed on the sim: it is the source of /clock (consumers may "
                                "set use_sim_time; the sim's own watchdogs run on a steady clock)")
         p = functools.partial(declare, self)
-        self.task = p("task", "HalfCheetah-2x3", f"task id ({', '.join(testbed.TASKS)})")
+        self.task = p("task", "HalfCheetah-2x3", f"task id ({', '.join(moma_ac.TASKS)})")
         self.seed = p("seed", 0, "episode k is reset with seed + k", low=0)
         self.mode = p("mode", "lockstep", "lockstep (wait for every agent's answer) or realtime (step at the "
                       "control rate with the latest answers)")
@@ -80,7 +80,7 @@ class SimNode(Node):
         if not self.action_timeout > 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
             raise StartupError("action_timeout and realtime_factor must be > 0, episodes >= 0, max_episode_steps >= 1")
         try:
-            self.env = testbed.make(self.task, max_episode_steps=max_steps)
+            self.env = moma_ac.make_env(self.task, max_episode_steps=max_steps)
         except MomaError as e:
             raise StartupError(str(e)) from None
         self.spec = self.env.spec
@@ -102,6 +102,9 @@ class SimNode(Node):
         # pub's default, rqt, Foxglove); the owner itself is what keeps omega for late joiners (active_preference)
         self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN)
         self.active_pub = self.create_publisher(Float32MultiArray, graph.active_preference_topic(ns), graph.LATCHED)
+        # its verdict on every request, accepted or refused with the reason (moma-pref and the dashboard wait for it)
+        self.verdict_pub = self.create_publisher(String, graph.preference_verdict_topic(ns), graph.VERDICTS)
+        self.request = ("startup", "")  # (source, request id) of the preference being set
         self.reward_pub = self.create_publisher(ObjectiveVector, graph.topic(ns, "reward"), graph.LOCKSTEP)
         self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)  # JSON
         self.summary_pub = self.create_publisher(EpisodeSummary, graph.topic(ns, "episode_summary"), graph.EPISODES)
@@ -142,12 +145,17 @@ class SimNode(Node):
         declare(self, "policy_bundle", "", "path of the active policy bundle ('' = each agent's start-up bundle); "
                 "setting it verifies every agent's file and hot-swaps all agents", read_only=False)
         declare(self, "preference", [1.0 / d] * d, f"omega: {d} values (objectives {', '.join(self.spec.objectives)}),"
-                " finite, >= 0, sum > 0; normalised to sum 1 and sent to every agent on active_preference",
-                read_only=False)
+                " finite, >= 0, summing to 1 (a point of the simplex; anything else is refused, never normalised); "
+                "sent to every agent on active_preference, the verdict on preference_verdict", read_only=False)
         self.announced_bundle = ""
         self.add_on_set_parameters_callback(self.check_parameters)
         self.add_post_set_parameters_callback(self.apply_parameters)
+        try:  # given at start-up (-p preference:=..., moma-stack up --preference): the same rule, one line if refused
+            validate(self.get_parameter("preference").value, d)
+        except MomaError as e:
+            raise StartupError(str(e)) from None
         self.apply_preference(self.get_parameter("preference").value)
+        self.request = ("parameter", "")  # from now on: `ros2 param set`, unless on_preference says otherwise
         if self.get_parameter("policy_bundle").value:  # given at start-up: checked and announced like a later set
             initial = self.get_parameter("policy_bundle")
             reason = self.check_parameters([initial]).reason
@@ -373,7 +381,9 @@ class SimNode(Node):
                     validate(prm.value, self.spec.n_objectives)
                 except (MomaError, TypeError, ValueError) as e:
                     self.sim_counters.count("rejected_preferences")
-                    return SetParametersResult(successful=False, reason=f"preference {list(prm.value or [])}: {e}")
+                    reason = str(e) if isinstance(e, MomaError) else f"preference {prm.value!r}: {e}"
+                    self.publish_verdict(prm.value or [], False, reason)
+                    return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     def apply_parameters(self, params) -> None:
@@ -410,17 +420,28 @@ class SimNode(Node):
                                    f"{self.get_parameter('policy_bundle').value!r}")
 
     def apply_preference(self, values) -> None:
-        """Publish the validated omega latched for the agents; remember the omega their answers must carry."""
+        """Publish the validated omega latched for the agents (as given: moma_ac.deploy.omega's rule never
+        normalises); remember the omega their answers must carry; publish the verdict."""
         omega = validate(values, self.spec.n_objectives).astype(np.float32)
         self.active_pub.publish(Float32MultiArray(data=omega.tolist()))
-        # the agents validate what they receive (float32) again: the omega they will answer with is computed the same way
-        self.preference_key = preference_key(validate(omega, self.spec.n_objectives))
+        self.preference_key = preference_key(omega)  # the agents check the same float32 values and act with them
         self.preference = [round(x, 6) for x in self.preference_key]
+        self.publish_verdict(values, True, "")
         self.get_logger().info(f"preference now {self.preference}")
+
+    def publish_verdict(self, values, accepted: bool, reason: str) -> None:
+        """preference_verdict: this request accepted, or refused with its reason; the omega in force after it."""
+        source, rid = self.request
+        active = getattr(self, "preference_key", ())
+        self.verdict_pub.publish(graph.verdict(values, accepted, reason, active, source, rid))
 
     def on_preference(self, msg: Float32MultiArray) -> None:
         values = [float(x) for x in msg.data]
-        result = self.set_parameters([Parameter("preference", Parameter.Type.DOUBLE_ARRAY, values)])[0]
+        self.request = ("topic", graph.request_id(msg))  # echoed in the verdict (moma-pref waits for its id)
+        try:
+            result = self.set_parameters([Parameter("preference", Parameter.Type.DOUBLE_ARRAY, values)])[0]
+        finally:
+            self.request = ("parameter", "")  # what a later set by the parameter service is
         if not result.successful:
             self.get_logger().warn(f"{result.reason}; rejected, keeping {self.preference}")
 

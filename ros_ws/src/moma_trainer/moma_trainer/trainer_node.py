@@ -17,10 +17,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 
 from moma_ac.deploy import bundle as bundles
-from moma_ac.core.algos import make_config
+from moma_ac import METRIC_NAMES as NAMES, RunConfig, Trainer, make_config, summary_line
 from moma_ac.util.errors import MomaError
-from moma_ac.core.metrics import NAMES, summary_line
-from moma_ac.core.training import RunConfig, Trainer
 from moma_common import graph, weights
 from moma_interfaces.msg import PolicyWeights
 from moma_common.diagnostics import Counters, diagnostic_array

@@ -22,6 +22,8 @@ def check_algo(name: str):
 
 
 def make_config(name: str, **overrides):
+    """The hyperparameters of algorithm `name` (TD3Config or DDPGConfig) with `overrides`; MomaError names an
+    unknown algorithm or field."""
     _, config_cls = check_algo(name)
     fields = {f.name for f in dataclasses.fields(config_cls)}
     unknown = set(overrides) - fields
