@@ -23,7 +23,7 @@ SHIPPED = sorted(p for p in (REPO / "bundles").glob("*") if (p / "manifest.json"
 
 
 def _learning(out: Path, python: Path) -> list[str]:
-    return [str(python), str(REPO / "tests" / "learning_job.py"), str(out / "result.json")]
+    return [str(python), str(REPO / "tests" / "helpers" / "learning_job.py"), str(out / "result.json")]
 
 
 def recorded_figures(bundle: Path) -> tuple[str, dict, dict | None]:

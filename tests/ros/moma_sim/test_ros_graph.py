@@ -33,7 +33,7 @@ def test_nodes_start_from_colcon_install_and_python_m(ros, actor_and_bundle):
 def without_torch(cmd: list[str]) -> list[str]:
     """[PY, -m, module, args...] run where `import torch` fails, as on a host without torch."""
     assert cmd[:2] == [PY, "-m"], cmd
-    return [PY, str(REPO / "tests" / "without_torch.py"), *cmd[1:]]
+    return [PY, str(REPO / "tests" / "helpers" / "without_torch.py"), *cmd[1:]]
 
 
 def test_lockstep_parity_with_offline_evaluation(ros, actor_and_bundle):
@@ -64,10 +64,11 @@ def test_runtime_preference_switches_all_agents_on_one_step(ros, actor_and_bundl
     for i in range(2):
         procs.start(f"agent_{i}", policy_cmd(path, i, initial_preference=[1.0, 0.0]))
     lis.wait_for(lambda: min(len(lis.actions[0]), len(lis.actions[1])) > 100, 120, "100 steps")  # start-up incl. torch import
-    lis.publish_preference([0.0, 2.0])  # normalised to (0, 1)
+    lis.publish_preference([0.0, 1.0])
     lis.wait_for(lambda: all(lis.diag.get(f"agent_{i}_policy", {}).get("omega") == "[0.0, 1.0]"
                              for i in range(2)), 10, "omega (0, 1) in force on both agents")
-    bads = ([1.0, 2.0, 3.0], [float("nan"), 1.0], [float("inf"), 1.0], [-1.0, 2.0], [0.0, 0.0])
+    # off the simplex, [0, 2] included: refused, never normalised (moma_ac.deploy.omega's one rule)
+    bads = ([1.0, 2.0, 3.0], [float("nan"), 1.0], [float("inf"), 1.0], [-1.0, 2.0], [0.0, 0.0], [0.0, 2.0])
     for k, bad in enumerate(bads, start=1):  # one at a time: the latched topic keeps depth 1
         lis.publish_preference(bad)
         lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_preferences") == str(k), 10,
@@ -170,7 +171,7 @@ def test_pref_and_announce_tools_reach_running_agents(ros, actor_and_bundle, sec
     lis.wait_for(lambda: lis.diag.get("agent_0_policy", {}).get("bundle") == str(second_bundle.resolve()),
                  10, "bundle swapped")
     bad = subprocess.run([str(bin_ / "moma-pref"), "-1", "2"], env=env, capture_output=True, text=True, timeout=60)
-    assert bad.returncode == 2 and "must be finite" in bad.stderr
+    assert bad.returncode == 2 and "preference [-1.0, 2.0] has negative values" in bad.stderr
 
 
 def test_reset_and_pause_services(ros, actor_and_bundle):
@@ -296,11 +297,13 @@ def test_volatile_publishers_and_param_set_change_omega_and_the_owner_validates(
 
     bad = param_set([-1.0, 2.0])
     assert not bad.successful and "negative" in bad.reason
-    good = param_set([1.0, 3.0])
+    off = param_set([1.0, 3.0])  # off the simplex: refused with the reason, not normalised to (0.25, 0.75)
+    assert not off.successful and off.reason.startswith("preference [1.0, 3.0] sums to 4, not 1"), off.reason
+    good = param_set([0.25, 0.75])
     assert good.successful, good.reason
     lis.wait_for(lambda: on_both("[0.25, 0.75]"), 15, "omega (0.25, 0.75) from ros2 param set on both agents")
     lis.wait_for(lambda: lis.diag.get("sim", {}).get("preference") == "[0.25, 0.75]", 10, "the owner's omega")
-    assert lis.diag["sim"]["rejected_preferences"] == "1"
+    assert lis.diag["sim"]["rejected_preferences"] == "2"
 
 
 def test_an_agent_that_never_gets_the_owners_omega_gets_zero_torque_and_error(ros, actor_and_bundle):

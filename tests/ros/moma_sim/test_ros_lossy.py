@@ -13,7 +13,7 @@ from std_srvs.srv import SetBool
 from conftest import offline_returns
 from ros_graph import PY, REPO, policy_cmd, sim_cmd
 
-RELAY = str(REPO / "tests" / "fault_relay.py")
+RELAY = str(REPO / "tests" / "helpers" / "fault_relay.py")
 
 
 def start(procs, lis, path, tmp_path, loss: float, delay_ms: float, **sim):

@@ -89,7 +89,7 @@ def test_weights_swap_reaches_agents_on_another_host_without_the_bundles_files(t
                                        *policy_cmd("bundle", i, weights_cache=f"cache_{i}")],
                         prefix=["ip", "netns", "exec", agent_ns])
         out = tmp_path / "result.json"
-        host = procs.start("trainer_host", [PY, str(REPO / "tests" / "netns_trainer_host.py"), "--bundle",
+        host = procs.start("trainer_host", [PY, str(REPO / "tests" / "helpers" / "netns_trainer_host.py"), "--bundle",
                                             str(trainer_host / "bundle"), "--agents", "2", "--out", str(out)],
                            prefix=["ip", "netns", "exec", sim_ns])
         assert host.wait(timeout=180) == 0, procs.log("trainer_host") + procs.log("agent_0")
