@@ -51,9 +51,15 @@ def main() -> None:
     shutil.copytree(a.bundle, tmp)
     entry = export_bundle(tmp)[0]
     session, n = OnnxAgent(tmp / entry["file"], entry["sha256"]), agent.spec.obs_dim
-    onnx_step = lambda o, w_: session.step(o[:n], w_)  # what the node's onnxruntime backend calls per message
+    onnx_step = lambda o, w_: session.run(o[None, :n], w_[None])[0]  # what the node's onnxruntime backend calls
+    from moma_ac.core.networks import agent_action, agent_modules
+    trunk, head = agent_modules(agent)  # the torch modules of the same layers (AgentPolicy itself is numpy only)
+
+    def torch_path(o, w_):
+        with torch.no_grad():
+            return agent_action(trunk, head, torch.from_numpy(o[None]), torch.from_numpy(w_[None])).numpy()[0]
     out = {}
-    for name, fn in (("torch", agent), ("step", agent.step), ("onnx", onnx_step)):
+    for name, fn in (("torch", torch_path), ("step", agent.step), ("onnx", onnx_step)):
         per_call_us(fn, obs, w, 500, None)  # warm-up
         out[name] = (per_call_us(fn, obs, w, a.calls, None), per_call_us(fn, obs, w, a.calls, flush))
     (tw, tc), (sw, sc), (ow, oc) = out["torch"], out["step"], out["onnx"]

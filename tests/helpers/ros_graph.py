@@ -94,6 +94,10 @@ class Listener:
             self.node.create_subscription(AgentAction, graph.action_topic(namespace, i),
                                           lambda m, i=i: self._on_action(i, m), RECORD_ALL)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.verdicts = []  # the sim's verdicts on preference requests (graph.verdict's JSON, decoded)
+        self.node.create_subscription(String, graph.preference_verdict_topic(namespace),
+                                      lambda m: self._notify(lambda: self.verdicts.append(json.loads(m.data))),
+                                      graph.VERDICTS)
         self.pref_pub = self.node.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
         self.active_pub = self.node.create_publisher(Float32MultiArray, graph.active_preference_topic(namespace),
                                                      graph.LATCHED)  # as the owner (the sim) would, for agent-only tests

@@ -32,7 +32,7 @@ def test_render_bad_input(tmp_path, actor_and_bundle):
     assert_one_line_error(run_cli("moma-render", bundle, "--omega", "a,b", "--out", tmp_path / "x.gif"),
                           "expected comma-separated numbers")
     assert_one_line_error(run_cli("moma-render", bundle, "--omega", "1,0,0", "--out", tmp_path / "x.gif"),
-                          "preference has 3 values, expected 2")
+                          "preference [1.0, 0.0, 0.0] has 3 values, expected 2")
     assert_one_line_error(run_cli("moma-render", tmp_path / "none", "--out", tmp_path / "x.gif"), "is not a directory")
     assert not (tmp_path / "x.gif").exists()
 

@@ -116,12 +116,18 @@ def test_dashboard_refuses_bad_omegas_and_foreign_origins(ros, actor_and_bundle)
     assert post(url, {"omega": [0.9, 0.1]}, {"Origin": "http://evil.example"})[0] == 403
     port = url.rsplit(":", 1)[1].strip("/")
     assert post(url, {"omega": [0.9, 0.1]}, {"Host": f"evil.example:{port}"})[0] == 403
-    # well-formed but outside the simplex: published, and refused by the sim (its owner) as from any publisher
+    # well-formed but outside the simplex: sent to the sim (its owner), refused there as from any publisher, and the
+    # answer is the sim's verdict with its reason (422), not "published"
     code, body = post(url, {"omega": [-1.0, 2.0]})
-    assert code == 200 and body["published"] == [-1.0, 2.0]
-    lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_preferences") == "1", 20, "the sim's refusal")
+    assert code == 422 and body["error"] == "the sim refused it: preference [-1.0, 2.0] has negative values", body
+    assert body["active"] == pytest.approx([0.3, 0.7]) and body["verdict"]["accepted"] is False
+    code, body = post(url, {"omega": [0.8, 0.8]})  # refused, not normalised
+    assert code == 422 and "preference [0.8, 0.8] sums to 1.6, not 1" in body["error"], body
+    lis.wait_for(lambda: lis.diag.get("sim", {}).get("rejected_preferences") == "2", 20, "the sim's refusals")
     assert acting_with(lis, 2, [0.3, 0.7]) and get_state(url)["active_preference"] == pytest.approx([0.3, 0.7])
-    assert post(url, {"omega": [0.6, 0.4]})[0] == 200
+    assert get_state(url)["last_verdict"]["reason"].startswith("preference [0.8, 0.8]")
+    code, body = post(url, {"omega": [0.6, 0.4]})
+    assert code == 200 and body["accepted"] is True and body["active"] == pytest.approx([0.6, 0.4]), body
     lis.wait_for(lambda: acting_with(lis, 2, [0.6, 0.4]), 30, "the agents on the dashboard's omega")
 
 

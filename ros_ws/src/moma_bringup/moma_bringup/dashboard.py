@@ -5,8 +5,10 @@
 The page shows the bundle's offline front (every evaluated omega's return, the front highlighted) with the
 live episode's running return and the last episodes' returns on it, the omega each agent acts with (read
 from its actions), the sim's and every agent's diagnostics (misses, rejected messages, round-trip p50/p99),
-and an omega slider (2 objectives; a simplex picker for 3) that publishes on the stack's `preference` topic,
-where the sim validates it as it does any other publisher's (a refused omega is counted there).
+and an omega slider (2 objectives; a simplex picker for 3) that asks the sim for that omega on the stack's
+`preference` topic; the sim checks it as it checks any publisher's (moma_ac.deploy.omega's rule: a point of the
+simplex, never normalised), and POST /preference answers with the sim's verdict from preference_verdict: 200 and
+the active omega when it accepted, 422 and its reason when it refused, 504 when no verdict came.
 
 Served from the installed packages (Flask, plotly.js from the plotly package): nothing needs the internet.
 Binds 127.0.0.1; requests whose Host or Origin is not this server's local address are refused (403) unless
@@ -19,6 +21,8 @@ import json
 import math
 import sys
 import threading
+import time
+import uuid
 from collections import deque
 from pathlib import Path
 from urllib.parse import urlsplit
@@ -38,6 +42,7 @@ from moma_interfaces.msg import AgentAction, ObjectiveVector
 
 PAGE = Path(__file__).with_name("dashboard_page")
 LAST_EPISODES = 20
+VERDICT_WAIT_S = 5.0  # POST /preference waits this long for the sim's verdict
 OFFLINE_EPISODE_STEPS = 1000  # moma-eval's and training's evaluation episodes (the paper's 1000)
 # the latest action is all the page needs: best effort, so a slow browser never holds back the stack
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -59,6 +64,10 @@ class DashboardNode(Node):
         self.agent_omega = [None] * self.n_agents
         self.status = {}  # diagnostic status name (namespace stripped) -> {level, message, values}
         self.pref_pub = self.create_publisher(Float32MultiArray, graph.preference_topic(namespace), graph.LATCHED)
+        self.verdicts, self.verdict_cond = {}, threading.Condition(self.lock)  # request id -> the sim's verdict
+        self.last_verdict = None
+        self.request_prefix = f"moma-dashboard/{uuid.uuid4().hex[:8]}/"  # this dashboard's requests' ids
+        self.create_subscription(String, graph.preference_verdict_topic(namespace), self.on_verdict, graph.VERDICTS)
         self.create_subscription(String, graph.topic(namespace, "episode"), self.on_episode, graph.EPISODES)
         self.create_subscription(ObjectiveVector, graph.topic(namespace, "reward"), self.on_reward, EVERY_REWARD)
         self.create_subscription(Float32MultiArray, graph.active_preference_topic(namespace), self.on_active,
@@ -85,6 +94,14 @@ class DashboardNode(Node):
         with self.lock:
             self.active = [round(float(x), 6) for x in msg.data]
 
+    def on_verdict(self, msg: String) -> None:
+        v = json.loads(msg.data)
+        with self.verdict_cond:
+            self.last_verdict = v
+            if v.get("id", "").startswith(self.request_prefix):
+                self.verdicts[v["id"]] = v
+                self.verdict_cond.notify_all()
+
     def on_action(self, i: int, msg: AgentAction) -> None:
         with self.lock:
             self.agent_omega[i] = [round(float(x), 6) for x in msg.preference]
@@ -104,11 +121,19 @@ class DashboardNode(Node):
                        "policy": self.status.get(graph.policy_node_name(i))} for i in range(self.n_agents)]
             return {**self.static, "active_preference": self.active, "episodes": list(self.episodes),
                     "running": {"return": self.running.tolist(), "steps": self.running_steps},
-                    "sim": self.status.get(graph.SIM_NODE), "agents": agents,
+                    "sim": self.status.get(graph.SIM_NODE), "agents": agents, "last_verdict": self.last_verdict,
                     "preference_subscribers": self.pref_pub.get_subscription_count()}
 
-    def publish_preference(self, omega: list[float]) -> None:
-        self.pref_pub.publish(Float32MultiArray(data=[float(x) for x in omega]))
+    def request_preference(self, omega: list[float], wait: float = VERDICT_WAIT_S) -> dict | None:
+        """Ask the sim for omega (a request id'd preference message) and wait (an HTTP thread; the ROS callbacks
+        run in the main thread) for its verdict: the verdict (graph.verdict's fields), or None after `wait` s."""
+        rid = f"{self.request_prefix}{uuid.uuid4().hex[:12]}"
+        self.pref_pub.publish(graph.preference_request(omega, rid))
+        deadline = time.monotonic() + wait
+        with self.verdict_cond:
+            while rid not in self.verdicts and time.monotonic() < deadline:
+                self.verdict_cond.wait(deadline - time.monotonic())
+            return self.verdicts.pop(rid, None)
 
 
 def offline_front(path: str, manifest: dict) -> dict:
@@ -123,7 +148,7 @@ def offline_front(path: str, manifest: dict) -> dict:
 
 
 def parse_omega(body, d: int) -> list[float]:
-    """The page's omega: d finite numbers (the sim decides whether it is a valid preference)."""
+    """The page's omega: d finite numbers (the sim, omega's owner, decides whether it is a valid preference)."""
     omega = body.get("omega") if isinstance(body, dict) else None
     if not isinstance(omega, list) or len(omega) != d or \
             not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in omega):
@@ -172,8 +197,15 @@ def make_app(node: DashboardNode, allowed_hosts: set[str], allowed_origins: set[
             omega = parse_omega(flask.request.get_json(silent=True), len(node.objectives))
         except ValueError as e:
             return flask.jsonify(error=str(e)), 400
-        node.publish_preference(omega)
-        return flask.jsonify(published=omega, subscribers=node.pref_pub.get_subscription_count())
+        verdict = node.request_preference(omega)
+        if verdict is None:
+            return flask.jsonify(error=f"no verdict from the sim within {VERDICT_WAIT_S:g} s (is it running, on this "
+                                 f"namespace and ROS_DOMAIN_ID?)", requested=omega,
+                                 subscribers=node.pref_pub.get_subscription_count()), 504
+        if not verdict["accepted"]:
+            return flask.jsonify(error=f"the sim refused it: {verdict['reason']}", requested=omega,
+                                 active=verdict["active"], verdict=verdict), 422
+        return flask.jsonify(accepted=True, requested=omega, active=verdict["active"], verdict=verdict)
 
     return app
 

@@ -22,6 +22,7 @@ import threading
 import time
 
 from moma_ac.deploy import bundle as bundles
+from moma_ac.deploy.omega import validate
 from moma_ac.util.child_process import dies_with_this_process
 from moma_ac.util.errors import MomaError
 from moma_bringup import defaults
@@ -121,6 +122,11 @@ def up(args) -> int:
     task = args.task or manifest["task_id"]  # the bundle knows its task
     if manifest["task_id"] != task:
         raise MomaError(f"bundle {args.bundle!r} was trained for {manifest['task_id']!r}, not {task!r}")
+    if args.preference is not None:  # the sim's and every agent's rule (a point of the simplex), before anything starts
+        try:
+            validate(args.preference, int(manifest["omega_dim"]))
+        except MomaError as e:
+            raise MomaError(f"--preference: {e}; the bundle's objectives: {', '.join(manifest['objectives'])}") from None
     if args.params_file:
         check_params_file(args.params_file)
     cmds = commands(args, len(manifest["agents"]), task)
@@ -267,7 +273,8 @@ def main(argv=None) -> int:
     u.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file for every node it starts "
                    "(`ros2 param dump` format); the flags given override it")
     u.add_argument("--namespace", default=defaults.NAMESPACE)
-    u.add_argument("--preference", type=float, nargs="+", help="initial omega of every agent")
+    u.add_argument("--preference", type=float, nargs="+", help="initial omega of the sim and every agent: one value "
+                   "per objective, >= 0, summing to 1 (checked against the bundle before anything starts)")
     u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
                    "unpause: the /<ns>/sim/pause service or `ros2 param set /<ns>/sim paused false`)")
     args = p.parse_args(argv)

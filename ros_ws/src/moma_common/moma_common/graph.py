@@ -1,6 +1,8 @@
 """Topic names and QoS of the MOMA graph (DESIGN.md, "ROS graph"), in one place for every node."""
 from __future__ import annotations
 
+import json
+
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 DEFAULT_NAMESPACE = "/moma"
@@ -35,6 +37,10 @@ LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Relia
 # pub`, rqt and Foxglove publish volatile by default; moma-pref latched)
 PREFERENCE_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
+# the owner's verdicts on preference requests: reliable, the last 10 kept (transient_local) for readers that join
+# late; a tool waiting for its own verdict matches by request id (preference_request)
+VERDICTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # episode summaries: reliable like LOCKSTEP, and the last 100 kept for monitors that join late (a volatile
 # subscriber still matches; it just gets no history)
 EPISODES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -66,6 +72,41 @@ def preference_topic(namespace: str) -> str:
 def active_preference_topic(namespace: str) -> str:
     """The owner's validated omega, latched: what the agents act with."""
     return topic(namespace, "active_preference")
+
+
+def preference_verdict_topic(namespace: str) -> str:
+    """The owner's (sim's) verdict on every preference request (std_msgs/String, JSON, VERDICTS): see `verdict`."""
+    return topic(namespace, "preference_verdict")
+
+
+def preference_request(values, request_id: str = ""):
+    """A preference request (std_msgs/Float32MultiArray) on `preference`; `request_id` travels as the label of its
+    layout's one dimension and comes back in the owner's verdict, so a tool knows which verdict answers it."""
+    from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout
+
+    data = [float(x) for x in values]
+    layout = MultiArrayLayout(dim=[MultiArrayDimension(label=request_id, size=len(data), stride=len(data))]) \
+        if request_id else MultiArrayLayout()
+    return Float32MultiArray(layout=layout, data=data)
+
+
+def request_id(msg) -> str:
+    """The request id of a preference message (preference_request's), '' for one without (ros2 topic pub, rqt)."""
+    dims = msg.layout.dim
+    return dims[0].label if len(dims) == 1 else ""
+
+
+def verdict(request, accepted: bool, reason: str, active, source: str, request_id: str = ""):
+    """The owner's verdict on one preference request, as published on preference_verdict (std_msgs/String, JSON):
+    {"id": the request's id ('' if it had none), "source": topic / parameter / startup, "request": the values asked
+    for, "accepted": bool, "reason": why it was refused ('' if accepted), "active": the omega in force after it}."""
+    from std_msgs.msg import String
+
+    import math
+
+    asked = [float(x) if math.isfinite(float(x)) else str(float(x)) for x in request]  # NaN/inf as text: valid JSON
+    return String(data=json.dumps({"id": request_id, "source": source, "request": asked,
+                                   "accepted": bool(accepted), "reason": reason, "active": [float(x) for x in active]}))
 
 
 def bundle_topic(namespace: str) -> str:

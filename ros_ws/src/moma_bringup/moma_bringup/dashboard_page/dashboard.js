@@ -19,8 +19,9 @@ async function send(w) {
   const res = await fetch("/preference", {method: "POST", headers: {"Content-Type": "application/json"},
                                           body: JSON.stringify({omega: w})});
   const body = await res.json();
+  // the sim's verdict (omega's owner), not merely "published"
   document.getElementById("message").textContent = res.ok
-    ? `published ${fmt(body.published, 2)} to ${body.subscribers} subscriber(s)` : `refused: ${body.error}`;
+    ? `the sim accepted ${fmt(body.active, 2)}` : `not applied: ${body.error}`;
 }
 
 function setupControls(d) {
