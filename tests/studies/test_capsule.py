@@ -103,7 +103,7 @@ def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(
     interrupted_run(tmp_path / "runs" / "old", monkeypatch)
     state_path = tmp_path / "runs" / "old" / "checkpoint" / "state.json"
     state = json.loads(state_path.read_text())
-    del state["reset_seeds"]  # a checkpoint written before seeds were recorded
+    del state["reset_seeds"], state["sha256"]  # a checkpoint written before seeds (and checksums) were recorded
     state_path.write_text(json.dumps(state))
     with pytest.raises(MomaError, match="does not record every episode's reset seed"):
         capsule.pack(tmp_path / "runs" / "old", tmp_path / "cap")

@@ -9,7 +9,7 @@ import sys
 import textwrap
 from typing import Callable
 
-from moma_ac.util.errors import MomaError
+from moma_ac.util.errors import MomaError, one_line_warnings
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -52,23 +52,22 @@ def algo_overrides(args: argparse.Namespace, config_cls) -> dict:
     return {k: (tuple(v) if isinstance(v, list) else v) for k, v in vars(args).items() if k in fields and v is not None}
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt  # SIGTERM unwinds like Ctrl-C: finally blocks run (Ray shut down, files closed)
-
-
 def run_cli(prog: str, main: Callable[[list[str] | None], int], argv=None) -> None:
-    """Run `main`; a MomaError becomes one line on stderr and exit code 2, Ctrl-C / SIGTERM exit code 130."""
-    import signal
+    """Run `main`; a MomaError becomes one line on stderr and exit code 2, a MomaWarning one line. SIGINT and
+    SIGTERM alike unwind like Ctrl-C (finally blocks run: Ray shut down, files closed; a trainer writes its
+    checkpoint first, moma_ac.util.stop) and exit 128 + the signal: 130 (SIGINT), 143 (SIGTERM), one line."""
+    from moma_ac.util import stop
 
-    signal.signal(signal.SIGTERM, _terminate)
-    # Ctrl-C / SIGINT too, even when started where SIGINT is ignored (a background job of a script)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGINT too, even when started where SIGINT is ignored (a background job of a script)
+    stop.install()
+    one_line_warnings(prog)
     try:
         code = main(argv)
     except MomaError as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {' '.join(str(e).splitlines())}", file=sys.stderr)
         code = 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        code = 130
+    except KeyboardInterrupt as e:
+        how = f" by {stop.signal_name(e.signum)}" if isinstance(e, stop.Interrupted) else ""
+        print(f"{prog}: interrupted{how}{' ' + str(e) if str(e) else ''}", file=sys.stderr)
+        code = stop.exit_code(e)
     sys.exit(code)

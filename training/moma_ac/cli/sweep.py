@@ -8,7 +8,7 @@ from moma_ac.core.algos import ALGOS, OUTER_LOOP, check_algo, make_config
 from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json, ensure_writable_dir
 from moma_ac.core.metrics import summary_line
-from moma_ac.studies.sweep import IN_USE, describe, jobs_for, run_sweep
+from moma_ac.studies.sweep import IN_USE, REFUSED, describe, jobs_for, run_sweep
 from moma_ac.core.testbed import check_task_id
 from moma_ac.core.training import RunConfig
 from moma_ac.cli.common import add_dataclass_flags, algo_overrides, run_cli
@@ -61,12 +61,15 @@ def main(argv=None) -> int:
                     grid_size=a.grid_size, name=a.name)
     atomic_write_json(f"{a.out}/sweep{'-' + a.name if a.name else ''}.json", describe(jobs))
     results = run_sweep(jobs, address=a.address, num_cpus=a.cpus, progress=not a.no_progress)
-    finished = [r for r in results if IN_USE not in r]
+    finished = [r for r in results if IN_USE not in r and REFUSED not in r]
     for r in finished:
         print(f"{r['task']:18s} {r.get('method', r['algo']):10s} seed {r['seed']}: {summary_line(r)}")
     print(f"{len(finished)} runs in {a.out}; tables and plots: moma-report {a.out}")
-    if len(finished) < len(results):
-        raise MomaError("left to the other process, not run: " + "; ".join(r[IN_USE] for r in results if IN_USE in r))
+    not_run = ["left to the other process, not run: " + "; ".join(r[IN_USE] for r in results if IN_USE in r)] \
+        if any(IN_USE in r for r in results) else []
+    not_run += [f"refused: {r[REFUSED]}" for r in results if REFUSED in r]
+    if not_run:
+        raise MomaError("; ".join(not_run))
     return 0
 
 

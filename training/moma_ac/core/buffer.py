@@ -50,10 +50,37 @@ class ReplayBuffer:
         out["meta"] = np.array([self.size, self.pos], dtype=np.int64)
         return out
 
+    PLAUSIBLE = 1e8  # |observation|, |reward| beyond this is damage, not physics (a sim that blows up stops far below)
+
+    @classmethod
+    def implausible(cls, state: dict[str, np.ndarray]) -> list[str]:
+        """The fields of a state_dict whose rows cannot be transitions: not finite, |obs| or |reward| beyond
+        PLAUSIBLE, actions outside [-1, 1], terminated not 0/1, omegas off the simplex. [] when all can be."""
+        bad = []
+        for k in cls.FIELDS:
+            v = state[k]
+            if not np.isfinite(v).all():
+                bad.append(f"{k} (not finite)")
+            elif k in ("obs", "next_obs", "reward") and v.size and np.abs(v).max() > cls.PLAUSIBLE:
+                bad.append(f"{k} (|x| > {cls.PLAUSIBLE:g})")
+            elif k == "actions" and v.size and np.abs(v).max() > 1:
+                bad.append(f"{k} (outside [-1, 1])")
+            elif k == "terminated" and not np.isin(v, (0.0, 1.0)).all():
+                bad.append(f"{k} (not 0 or 1)")
+            elif k == "w" and v.size and (v.min() < 0 or np.abs(v.sum(axis=-1) - 1).max() > 1e-4):
+                bad.append(f"{k} (off the simplex)")
+        return bad
+
     def load_state_dict(self, state: dict[str, np.ndarray]) -> None:
-        self.size, self.pos = (int(v) for v in state["meta"])
+        size, pos = (int(v) for v in state["meta"])
+        if size > self.capacity:
+            raise ValueError(f"a buffer of {size} rows does not fit this one's {self.capacity}")
+        order = slice(None)
+        if size < self.capacity and pos != size:  # it wrapped at a smaller capacity (a resume with more --steps)
+            order, pos = np.r_[pos:size, 0:pos], size  # oldest first, the next row after the newest
+        self.size, self.pos = size, pos
         for k in self.FIELDS:
-            getattr(self, k)[: self.size] = state[k]
+            getattr(self, k)[: self.size] = state[k][order]
         if self.on_device is not None:
             self.on_device.write(0, self.size)
 

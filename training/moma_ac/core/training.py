@@ -25,11 +25,13 @@ from moma_ac.core.evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_rec
 from moma_ac.util.io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from moma_ac.deploy.omega import sample_simplex
 from moma_ac.util.run_lock import RunLock
+from moma_ac.util.stop import GracefulStop
 from moma_ac.core.tracking import tracker_for
 
 METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
 PROGRESS_FILE = "progress.json"  # {step, steps, episode, wall_s} of a run in flight, every PROGRESS_EVERY_S
 PROGRESS_EVERY_S = 5.0
+RECORDS = ("metrics.csv", "metrics.json", PROGRESS_FILE)  # a run that has any is never started over from step 0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -138,8 +140,11 @@ class Trainer:
     def _setup(self, run: RunConfig, algo_config, resume: bool) -> None:
         if run.threads:
             torch.set_num_threads(run.threads)
-        if self.ckpt_dir.exists() and not resume:
-            raise MomaError(f"{run.out!r} already holds a run; pass --resume to continue it or choose another --out")
+        held = [p.name + ("/" if p.is_dir() else "") for p in (self.ckpt_dir, self.dir / ".checkpoint.old",
+                                                                *(self.dir / r for r in RECORDS)) if p.exists()]
+        if held and not resume:
+            raise MomaError(f"{run.out!r} already holds a run ({', '.join(held)}); pass --resume to continue it or "
+                            "choose another --out")
         self.env = testbed.make(run.task, max_episode_steps=run.max_episode_steps)
         self.spec = self.env.spec
         self.algo_config = algo_config or make_config(run.algo)
@@ -154,10 +159,8 @@ class Trainer:
                                    s.n_objectives, device=self.device)
         self.pool = EnvPool(run.task, run.max_episode_steps)
         self.state = {"step": 0, "episode": 0, "rows": [], "last_ckpt_step": 0, "wall_s": 0.0}
-        resumed = resume and self.ckpt_dir.exists()
-        if resumed:
-            self._resume()
-        else:
+        resumed = bool(resume and held) and self._resume()
+        if not resumed:
             atomic_write_json(self.dir / "config.json", self.describe())
         # resumed: TensorBoard drops what was logged after the checkpoint (metrics.csv drops it too)
         self.tracker = tracker_for(run, learner_spec.objectives, self.describe(),
@@ -168,8 +171,16 @@ class Trainer:
                 "task_spec": {"n_agents": self.spec.n_agents, "obs_dim": self.spec.obs_dim,
                               "act_dims": list(self.spec.act_dims), "objectives": list(self.spec.objectives)}}
 
-    def _resume(self) -> None:
-        saved = json.loads((self.dir / "config.json").read_text())
+    def _resume(self) -> bool:
+        """Continue from the run's checkpoint, wherever a kill left it (checkpoint.recover); False when the run
+        never wrote one and has nothing a fresh start would lose. A run with records (metrics, progress) but no
+        usable checkpoint is refused, never started again from step 0."""
+        try:
+            saved = json.loads((self.dir / "config.json").read_text())
+            saved["run"], saved["algo_config"]
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise MomaError(f"--resume: {str(self.dir / 'config.json')!r} is unreadable "
+                            f"({getattr(e, 'strerror', None) or e}): not a run this version can resume") from None
         mine = self.describe()
         for key in ("task", "algo", "seed"):
             if saved["run"][key] != mine["run"][key]:
@@ -180,12 +191,30 @@ class Trainer:
         if changed:
             raise MomaError("--resume: run was started with " + ", ".join(
                 f"{k}={started[k]!r}, not {mine['algo_config'][k]!r}" for k in changed) + " (a resumed run keeps its settings)")
+        state = checkpoint.recover(self.dir, self.algo, self.buffer, self.tgen)
+        if state is None:
+            records = [r for r in RECORDS if (self.dir / r).exists()]
+            if records:
+                raise MomaError(f"--resume: {self.run.out!r} holds a run ({', '.join(records)}{self._progress_step()}) "
+                                "but no checkpoint to resume from; nothing was changed. Unpack its capsule "
+                                "(moma-capsule unpack) if it has one, or remove the directory to start it over")
+            return False
         remove_temp_leftovers(self.dir)  # half-written files of a run that was killed mid-write
-        self.state = checkpoint.load(self.ckpt_dir, self.algo, self.buffer, self.tgen)
-        self.rng.bit_generator.state = self.state.pop("np_rng")
+        self.state = state
+        try:
+            self.rng.bit_generator.state = self.state.pop("np_rng")
+        except (TypeError, ValueError, KeyError) as e:
+            raise checkpoint.Damaged(f"checkpoint {str(self.ckpt_dir)!r}: its generator state is unusable: {e}") from None
         self.state.pop("optimizers", None)
         self.algo.n_updates = self.state.pop("n_updates")
         write_metrics(self.dir, self.state["rows"])  # drop any row written after the checkpoint
+        return True
+
+    def _progress_step(self) -> str:
+        try:
+            return f", at step {int(json.loads((self.dir / PROGRESS_FILE).read_text())['step'])}"
+        except (OSError, ValueError, KeyError, TypeError):
+            return ""
 
     def save_checkpoint(self) -> None:
         st = {**self.state, "np_rng": self.rng.bit_generator.state, "n_updates": self.algo.n_updates,
@@ -259,30 +288,39 @@ class Trainer:
                    dynamic_ncols=True, mininterval=1.0)
         t0, wall0, last_step = time.perf_counter(), st["wall_s"], st["step"]
         last_progress = -PROGRESS_EVERY_S
+        # SIGINT / SIGTERM: the episode ends (and its evaluation, if due), the checkpoint is written, then
+        # Interrupted (exit 130 / 143); a second signal stops at once (the last checkpoint stays)
+        stop = GracefulStop("finishing this episode, then writing the checkpoint (send it again to stop at once)")
         try:
-            while st["step"] < run.steps:
-                ret = self.run_episode()
-                st["wall_s"] = wall0 + time.perf_counter() - t0
-                bar.update(st["step"] - last_step)
-                last_step = st["step"]
-                post = {"ret": np.array2string(ret, precision=0, separator=","),
-                        "sps": f"{st['step'] / max(st['wall_s'], 1e-9):.0f}"}
-                if st["rows"]:
-                    post.update(eum=f"{st['rows'][-1]['eum']:.0f}", hv=f"{st['rows'][-1]['hv']:.3g}")
-                bar.set_postfix(post, refresh=False)
-                if self.tracker:
-                    self.tracker.speed(st["step"], st["step"] / max(st["wall_s"], 1e-9))
-                done = st["step"] >= run.steps
-                if done or time.perf_counter() - last_progress >= PROGRESS_EVERY_S:
-                    # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
-                    atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
-                                                                 "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
-                    last_progress = time.perf_counter()
-                if st["episode"] % run.eval_every_episodes == 0 or done:
-                    self.evaluate()
-                    self.save_checkpoint()
-                elif st["step"] - st["last_ckpt_step"] >= run.checkpoint_every:
-                    self.save_checkpoint()
+            with stop:
+                while st["step"] < run.steps:
+                    ret = self.run_episode()
+                    st["wall_s"] = wall0 + time.perf_counter() - t0
+                    bar.update(st["step"] - last_step)
+                    last_step = st["step"]
+                    post = {"ret": np.array2string(ret, precision=0, separator=","),
+                            "sps": f"{st['step'] / max(st['wall_s'], 1e-9):.0f}"}
+                    if st["rows"]:
+                        post.update(eum=f"{st['rows'][-1]['eum']:.0f}", hv=f"{st['rows'][-1]['hv']:.3g}")
+                    bar.set_postfix(post, refresh=False)
+                    if self.tracker:
+                        self.tracker.speed(st["step"], st["step"] / max(st["wall_s"], 1e-9))
+                    done = st["step"] >= run.steps
+                    if done or time.perf_counter() - last_progress >= PROGRESS_EVERY_S:
+                        # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
+                        atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
+                                                                     "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
+                        last_progress = time.perf_counter()
+                    if st["episode"] % run.eval_every_episodes == 0 or done:
+                        self.evaluate()
+                        self.save_checkpoint()
+                    elif st["step"] - st["last_ckpt_step"] >= run.checkpoint_every:
+                        self.save_checkpoint()
+                    if stop.requested and not done:
+                        if st["last_ckpt_step"] != st["step"]:
+                            self.save_checkpoint()
+                        raise stop.interrupted(f"at step {st['step']} of {run.steps}: checkpoint written "
+                                               f"({str(self.ckpt_dir)!r}); --resume continues the run")
         finally:
             bar.close()
             if self.tracker:

@@ -9,16 +9,18 @@ differs by a bit (a different MuJoCo build could), so the resumed run is the one
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import re
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from moma_ac.core import testbed
+from moma_ac.core import checkpoint, testbed
 from moma_ac.core.buffer import ReplayBuffer
-from moma_ac.util.errors import MomaError
+from moma_ac.util.errors import MomaError, MomaWarning
 from moma_ac.util.io import atomic_write_json, new_temp_dir, replace_dir
 from moma_ac.util.run_lock import RunLock
 from moma_ac.core.training import buffer_reward
@@ -43,13 +45,16 @@ def _outer_member_omega(run_dir: Path) -> list[float] | None:
 def _read_checkpoint(ckpt: Path) -> tuple[bytes, bytes, dict[str, np.ndarray]]:
     """(state.json, model.safetensors, buffer fields) of one checkpoint, read while its run may still write the
     next one: a checkpoint is replaced by renaming a new directory into place, so a read that saw the same
-    directory from start to end is of one checkpoint."""
+    directory from start to end is of one checkpoint. Checked against its checksums (where it has them): a
+    damaged checkpoint never becomes a capsule."""
     for _ in range(5):
         before = ckpt.stat().st_ino
-        state, model = (ckpt / "state.json").read_bytes(), (ckpt / "model.safetensors").read_bytes()
-        with np.load(ckpt / "buffer.npz", allow_pickle=False) as z:
+        state, model = (ckpt / checkpoint.STATE).read_bytes(), (ckpt / checkpoint.MODEL).read_bytes()
+        buffer = (ckpt / checkpoint.BUFFER).read_bytes()
+        with np.load(io.BytesIO(buffer), allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
         if ckpt.stat().st_ino == before:
+            checkpoint.verify(ckpt, json.loads(state), blobs={checkpoint.MODEL: model, checkpoint.BUFFER: buffer})
             return state, model, fields
     raise MomaError(f"{str(ckpt)!r} changed during each of 5 reads")
 
@@ -61,7 +66,7 @@ def pack(run_dir: Path, capsule_dir: Path, verify: bool = True) -> dict:
         state_bytes, model_bytes, fields = _read_checkpoint(run_dir / "checkpoint")
         state = json.loads(state_bytes)
         cfg = json.loads((run_dir / "config.json").read_text())
-    except (OSError, ValueError, KeyError) as e:
+    except checkpoint.UNREADABLE as e:
         raise MomaError(f"{str(run_dir)!r}: no readable checkpoint to pack ({e})") from None
     size = int(fields.pop("meta")[0])
     seeds = state.get("reset_seeds")
@@ -159,20 +164,23 @@ def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True, allow_inexac
             raise
         fields, differing = e.fields, e.differing
     m = json.loads((capsule_dir / "manifest.json").read_text())
+    model = (capsule_dir / checkpoint.MODEL).read_bytes()
+    state = checkpoint.read_state(capsule_dir)
+    # the networks as packed: checked against the checkpoint's checksum (a capsule packed before checksums: warned)
+    if not checkpoint.verify(capsule_dir, state, files=(checkpoint.MODEL,), blobs={checkpoint.MODEL: model}):
+        warnings.warn(f"capsule {str(capsule_dir)!r} has no checksum of its networks (packed by a version before "
+                      "they were recorded): unpacked unchecked; the resume checks its values are finite",
+                      MomaWarning, stacklevel=2)
+    if differing:
+        state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
     run_dir.mkdir(parents=True, exist_ok=True)
     with RunLock(run_dir):  # a trainer that started this run meanwhile keeps it
         if (run_dir / "checkpoint").exists():
             raise MomaError(f"{str(run_dir)!r} already has a checkpoint; unpack refuses to replace it")
-        tmp = new_temp_dir(run_dir / "checkpoint")
-        shutil.copyfile(capsule_dir / "model.safetensors", tmp / "model.safetensors")
-        state = json.loads((capsule_dir / "state.json").read_text())
-        if differing:
-            state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
-        atomic_write_json(tmp / "state.json", state)
-        np.savez(tmp / "buffer.npz", **fields, meta=np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64))
         if not (run_dir / "config.json").exists():
             shutil.copyfile(capsule_dir / "config.json", run_dir / "config.json")
-        replace_dir(tmp, run_dir / "checkpoint")
+        meta = np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64)
+        checkpoint.write(run_dir / "checkpoint", model, {**fields, "meta": meta}, state)  # with fresh checksums
     return differing
 
 

@@ -61,8 +61,8 @@ def _train_members(run: RunConfig, out: Path, algo_config, grid_size: int, resum
         sub = dataclasses.replace(run, algo="moma-td3", steps=steps, out=str(Path(run.out) / f"omega_{k}"),
                                   seed=run.seed * 1000 + k, eval_every_episodes=10 ** 9,
                                   tensorboard=str(Path(run.tensorboard) / f"omega_{k}") if run.tensorboard else "")
-        member_done = (Path(sub.out) / "checkpoint").exists()
-        trainer = Trainer(sub, algo_config, resume=resume and member_done, progress=progress, fixed_omega=w)
+        # resume: a member's checkpoint from wherever a kill left it; one that never started starts
+        trainer = Trainer(sub, algo_config, resume=resume, progress=progress, fixed_omega=w)
         row = trainer.train()
         spent += steps
         wall += trainer.state["wall_s"]  # the members' training time so far, as a Trainer's row counts it

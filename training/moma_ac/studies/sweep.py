@@ -11,9 +11,13 @@ from pathlib import Path
 from moma_ac.core.algos import OUTER_LOOP, make_config
 from moma_ac.util.io import atomic_write_json
 from moma_ac.core.metrics import NAMES, derived_metrics
+from moma_ac.util.errors import MomaError
 from moma_ac.util.run_lock import RunInUse, RunLock
+from moma_ac.util import stop
 
 IN_USE = "in_use"  # a run_job result: the run is claimed by another process; the message
+REFUSED = "refused"  # a run_job result: the run cannot go on (a damaged checkpoint...); the one-line reason
+STOP_GRACE_S = 300.0  # an interrupted sweep waits this long for its runs to write their checkpoints
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,10 @@ def run_job(job: Job) -> dict:
     try:
         if done.is_file():  # finished by another process between the check above and this claim
             return json.loads(done.read_text())
-        summary = _train(job)
+        try:
+            summary = _train(job)
+        except MomaError as e:  # this run only: the sweep's other runs go on, and it names this one at the end
+            return {REFUSED: f"{job.out}: {e}"}
         atomic_write_json(done, summary)
         return summary
     finally:
@@ -71,7 +78,7 @@ def _train(job: Job) -> dict:
     if job.algo == OUTER_LOOP:
         row = train_outer_loop(run, config, job.grid_size, resume=True, progress=False)
     else:
-        trainer = Trainer(run, config, resume=(Path(job.out) / "checkpoint").exists(), progress=False)
+        trainer = Trainer(run, config, resume=True, progress=False)  # from wherever a kill left its checkpoint
         row = trainer.train()
         if job.algo in PAPER_HYPOTHESIS:  # the paper's utility-overestimation study of every centralised-critic run
             a = trainer.algo
@@ -129,6 +136,7 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
             ray.init(address=address, log_to_driver=False)
         else:
             ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+        stop.install()  # ray.init's SIGTERM handler exits at once (code 15): SIGTERM is SIGINT here too
         try:
             remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
             futures = {remote.remote(j): j for j in todo}
@@ -147,9 +155,29 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
                     bar.n = sum(steps_done(j) for j in jobs)
                     bar.set_postfix_str(f"runs {len(results)}/{len(jobs)} done{last}")
             bar.close()
+        except KeyboardInterrupt:
+            _stop_runs(list(futures))
+            raise
         finally:
             ray.shutdown()
     return [results[j.out] for j in jobs]
+
+
+def _stop_runs(futures: list, grace_s: float = STOP_GRACE_S) -> None:
+    """Each run still training writes its checkpoint and stops: a Ray cancel raises KeyboardInterrupt in its
+    worker through the worker's SIGINT handler, which is the trainer's GracefulStop there. Waits for them (a
+    second SIGINT / SIGTERM stops waiting at once: the runs keep their last checkpoints)."""
+    import sys
+
+    import ray
+
+    if not futures:
+        return
+    print(f"stopping: each of {len(futures)} running run(s) finishes its episode and writes its checkpoint "
+          "(send the signal again to stop at once)", file=sys.stderr, flush=True)
+    for f in futures:
+        ray.cancel(f, force=False)
+    ray.wait(futures, num_returns=len(futures), timeout=grace_s)
 
 
 def describe(jobs: list[Job]) -> dict:

@@ -1,11 +1,15 @@
-"""Atomic file and directory writes: a kill mid-write never leaves a half-written file in place."""
+"""Atomic file and directory writes: a kill mid-write never leaves a half-written file in place, and a failed
+write (a full disk: ENOSPC) is a MomaError naming the path and the errno, never a traceback."""
 from __future__ import annotations
 
+import errno as errnos
+import hashlib
 import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 from moma_ac.util.errors import MomaError
 
@@ -21,6 +25,27 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     return p
 
 
+def write_error(path: str | os.PathLike, e: OSError) -> MomaError:
+    """The one-line error of a failed write: the path, the system's reason and the errno's name (ENOSPC...)."""
+    name = errnos.errorcode.get(e.errno, str(e.errno)) if e.errno is not None else "no errno"
+    return MomaError(f"cannot write {str(path)!r}: {e.strerror or e} ({name})")
+
+
+def fsync_dir(path: str | os.PathLike) -> None:
+    """Make the directory's entries (a rename into it, a new file) durable: without it a power loss can undo a
+    rename that a kill could not."""
+    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    with open(path, "rb") as f:
+        return hashlib.file_digest(f, "sha256").hexdigest()
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -29,16 +54,21 @@ def _umask() -> int:
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the file a normal file's mode
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        fsync_dir(path.parent)
+    except BaseException as e:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise write_error(path, e) from None
         raise
 
 
@@ -62,20 +92,37 @@ def remove_temp_leftovers(directory: str | os.PathLike) -> list[Path]:
 
 
 def new_temp_dir(final: Path) -> Path:
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
-    tmp.chmod(0o777 & ~_umask())  # mkdtemp makes 0700
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp"))
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes 0700
+    except OSError as e:
+        raise write_error(final.parent, e) from None
     return tmp
 
 
-def replace_dir(tmp: Path, final: Path) -> None:
-    """Move a fully written temp directory into place. The old one is moved aside first, then deleted."""
-    old = None
-    if final.exists():
-        old = final.with_name(f".{final.name}.old")
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(final, old)
-    os.replace(tmp, final)
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+def aside_dir(final: Path) -> Path:
+    """Where replace_dir keeps the previous `final` while it moves the new one in: `.<name>.old`."""
+    return final.with_name(f".{final.name}.old")
+
+
+def replace_dir(tmp: Path, final: Path, on_step: Callable[[str], None] | None = None) -> None:
+    """Move a fully written temp directory into place. The old one is moved aside first (aside_dir), then
+    deleted, so at every moment one complete copy is in place or aside: a reader that finds no `final` finds
+    the previous one aside (moma_ac.core.checkpoint.recover). on_step(name) after each step: "final->old",
+    "tmp->final", "old removed" (fault-injection tests kill the process there)."""
+    step = on_step or (lambda name: None)
+    old = aside_dir(final)
+    try:
+        if final.exists():
+            if old.exists():  # the previous replace was stopped while deleting it: `final` is the newer copy
+                shutil.rmtree(old)
+            os.replace(final, old)
+            step("final->old")
+        os.replace(tmp, final)
+        fsync_dir(final.parent)
+        step("tmp->final")
+    except OSError as e:
+        raise write_error(final, e) from None
+    shutil.rmtree(old, ignore_errors=True)
+    step("old removed")
