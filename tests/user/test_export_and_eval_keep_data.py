@@ -1,16 +1,19 @@
 """No command loses data (issue 38): moma-export writes a bundle only where it replaces nothing but a previous
-bundle. Through the installed CLI, with every file's bytes compared before and after."""
+bundle, and moma-eval writes nothing into a bundle without --record; a malformed manifest is one line, exit 2.
+Each through the installed CLI, with every file's bytes compared before and after."""
 import hashlib
 import json
 import shutil
 
 import pytest
 
-from conftest import run_cli
+from conftest import REPO, run_cli
 from processes import assert_one_line_error
+from manifests import DELETE, edit_manifest
 
 TRAIN = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--eval-weights", "2", "--eval-episodes", "1",
          "--max-episode-steps", "10", "--no-progress"]
+EVAL = ["--weights", "2", "--utility-weights", "2", "--episodes", "1"]  # a few seconds on a shipped bundle
 
 
 def tree(root):
@@ -118,3 +121,74 @@ def test_export_into_a_new_directory_inside_the_run_keeps_the_run(tmp_path, run)
         after = tree(run)
         assert {k: v for k, v in after.items() if k != "bundle" and not k.startswith("bundle/")} == before
         assert (run / "bundle" / "manifest.json").is_file()
+
+
+@pytest.fixture
+def shipped(tmp_path):
+    """A copy of the shipped Hopper-3x1 bundle (its files as shipped: metrics.json, front.png, TRAINING.md, ...)."""
+    dest = tmp_path / "bundle"
+    shutil.copytree(REPO / "bundles" / "Hopper-3x1", dest)
+    return dest
+
+
+def test_eval_writes_nothing_into_a_bundle_without_record(tmp_path, shipped):
+    """Before: moma-eval BUNDLE rewrote BUNDLE/front.png, a shipped file, on every evaluation."""
+    work = tmp_path / "work"
+    work.mkdir()
+    before = tree(shipped)
+    proc = run_cli("moma-eval", shipped, *EVAL, cwd=work)
+    assert proc.returncode == 0, proc.stderr
+    assert tree(shipped) == before and not any(work.iterdir())  # no plot anywhere without --png
+    assert "consistency_gap=" in proc.stdout and "front plot" not in proc.stdout
+    out = tmp_path / "out"
+    proc = run_cli("moma-eval", shipped, *EVAL, "--png", out / "front.png", "--json", out / "eval.json", cwd=work)
+    assert proc.returncode == 0, proc.stderr
+    assert tree(shipped) == before and (out / "front.png").is_file() and (out / "eval.json").is_file()
+    # a --png or --json inside the bundle is refused before the evaluation, without --record
+    for flag, name in (("--png", "front.png"), ("--json", "metrics.json")):
+        assert_one_line_error(run_cli("moma-eval", shipped, *EVAL, flag, shipped / name), "only with --record")
+        assert tree(shipped) == before
+
+
+def test_eval_record_writes_the_evaluation_into_the_bundle(tmp_path, shipped):
+    before = tree(shipped)
+    proc = run_cli("moma-eval", shipped, *EVAL, "--record", "--threads", "1", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    after = tree(shipped)
+    assert set(after) == set(before)
+    changed = {k for k in after if after[k] != before[k]}
+    assert {"manifest.json", "metrics.json", "front.png", "per_omega.png", "TRAINING.md"} == changed
+    recorded = json.loads((shipped / "metrics.json").read_text())
+    assert recorded["eval_weights"] == 2 and "consistency_gap" in recorded
+    assert "consistency_gap" in (shipped / "TRAINING.md").read_text()
+
+
+def test_eval_record_reproduction_without_a_recorded_evaluation_is_one_line(tmp_path, shipped):
+    (shipped / "metrics.json").unlink()
+    before = tree(shipped)
+    assert_one_line_error(run_cli("moma-eval", shipped, *EVAL, "--record-reproduction"), "metrics.json' is missing")
+    assert_one_line_error(run_cli("moma-eval", REPO / "bundles" / "Hopper-3x1", *EVAL, "--record-reproduction"),
+                          "use the recorded protocol")  # refused before the evaluation, the shipped bundle untouched
+    assert tree(shipped) == before
+
+
+@pytest.mark.parametrize("key,value,text", [
+    ("agents.0.observation", DELETE, "agents[0]: field observation is missing"),
+    ("agents.2.observation", DELETE, "agents[2]: field observation is missing"),
+    ("agents.1.observation_clip", DELETE, "agents[1]: field observation_clip is missing"),
+    ("agents.0.act_dim", "1", "agents[0]: field act_dim must be a positive integer"),
+    ("agents.0.observation", [["thigh_joint", "torque"]], "agents[0]: field observation must be"),
+    ("network.hidden", 256, "field network.hidden must be a list of positive integers"),
+    ("omega_dim", "2", "field omega_dim must be a positive integer"),
+    ("control_dt", DELETE, "field control_dt is missing"),
+])
+def test_eval_of_a_bundle_with_a_bad_manifest_field_is_one_line(shipped, key, value, text):
+    """Before: a KeyError or TypeError traceback (or, for a string act_dim, no complaint at all). Every field the
+    loaders read: tests/deploy/test_manifest_fields.py."""
+    path = shipped / "manifest.json"
+    m = json.loads(path.read_text())
+    edit_manifest(m, key, value)
+    path.write_text(json.dumps(m))
+    proc = run_cli("moma-eval", shipped, *EVAL)
+    assert proc.returncode == 2, proc.stderr
+    assert_one_line_error(proc, text)

@@ -1,8 +1,10 @@
 """moma-eval: evaluation of a run or a bundle: the coverage set (100 omegas) and the paper's EUM set (the policy
-conditioned on each of 50 omegas); prints eum, eu_cs, consistency, hv, cardinality, sparsity."""
+conditioned on each of 50 omegas); prints eum, eu_cs, consistency, consistency_gap, hv, cardinality, sparsity. It
+writes nothing into a bundle unless --record (or --record-reproduction); a plot only with --png."""
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from moma_ac.deploy import bundle
@@ -10,7 +12,7 @@ from moma_ac.core.device import cpu_capability
 from moma_ac.util.errors import MomaError
 from moma_ac.core.evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
 from moma_ac.core.metrics import summary_line
-from moma_ac.util.io import atomic_write_json
+from moma_ac.util.io import atomic_write_json, ensure_writable_dir
 from moma_ac.util.plotting import plot_front
 from moma_ac.core.training import actor_policy
 from moma_ac.cli.common import run_cli
@@ -26,11 +28,14 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=5, help="deterministic episodes per omega")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="episode e starts from reset(seed + e)")
     p.add_argument("--batch-size", type=int, default=0, help="episodes stepped together (0 = all)")
-    p.add_argument("--png", default=None, help="Pareto-front plot (default: TARGET/front.png)")
-    p.add_argument("--json", default=None, help="write metrics and front as JSON here")
+    p.add_argument("--png", default=None, help="write the Pareto-front plot here (no plot without it; --record writes "
+                   "the bundle's own front.png); not inside a bundle without --record")
+    p.add_argument("--json", default=None, help="write metrics and front as JSON here (not inside a bundle without "
+                   "--record)")
     p.add_argument("--workers", type=int, default=1, help="processes to split the episodes over (bundles only)")
     p.add_argument("--record", action="store_true", help="bundles: write this evaluation into the bundle (manifest "
-                   "metrics, metrics.json, front.png, per_omega.png, TRAINING.md's metrics paragraph)")
+                   "metrics, metrics.json, front.png, per_omega.png, TRAINING.md's metrics paragraph); without it "
+                   "moma-eval writes nothing into a bundle")
     p.add_argument("--record-reproduction", action="store_true", help="bundles: add this evaluation to the "
                    "bundle's metrics.json under reproductions.<CPU capability> (the figures this kind of CPU "
                    "reproduces exactly; the bundle's own metrics stay as recorded)")
@@ -38,6 +43,7 @@ def main(argv=None) -> int:
                    "for a fixed thread count")
     args = p.parse_args(argv)
     target = Path(args.target)
+    check_outputs(target, args)  # before the evaluation: a refusal costs nothing and writes nothing
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
@@ -61,18 +67,47 @@ def main(argv=None) -> int:
                   workers=args.workers, policy_factory=factory, n_utility_weights=args.utility_weights)
     met = cs.metrics()
     print(f"{task}  {summary_line(met)}  ({args.weights} + {args.utility_weights} omegas x {args.episodes} episodes)")
-    if (args.record or args.record_reproduction) and not (target / bundle.MANIFEST).is_file():
-        raise MomaError("--record and --record-reproduction write into a bundle (moma-export the run first)")
     if args.record:
         record_bundle(target, task, objectives, met, cs, args)
     if args.record_reproduction:
         record_reproduction(target, met, args)
-    png = Path(args.png) if args.png else target / "front.png"
-    plot_front(cs.returns, cs.front, objectives, png, title=f"{task} {title}")
-    print(f"front plot: {png}")
+    if args.png:
+        ensure_writable_dir(Path(args.png).parent)
+        plot_front(cs.returns, cs.front, objectives, Path(args.png), title=f"{task} {title}")
+        print(f"front plot: {args.png}")
     if args.json:
+        ensure_writable_dir(Path(args.json).parent)
         atomic_write_json(args.json, {**met, "task_id": task, **evaluation_record(cs)})
     return 0
+
+
+def check_outputs(target: Path, args) -> None:
+    """What this evaluation would write, refused before it runs where it is not asked for: --record and
+    --record-reproduction only into a bundle (the latter at its recorded protocol); --png / --json not into a
+    bundle without --record (a bundle's files are what it shipped with)."""
+    is_bundle = (target / bundle.MANIFEST).is_file()
+    if (args.record or args.record_reproduction) and not is_bundle:
+        raise MomaError("--record and --record-reproduction write into a bundle (moma-export the run first)")
+    if is_bundle and not args.record:
+        for flag in ("png", "json"):
+            path = getattr(args, flag)
+            if path is not None and Path(path).resolve().is_relative_to(target.resolve()):
+                raise MomaError(f"--{flag} {path!r} is inside the bundle {str(target)!r}: moma-eval writes into a bundle "
+                                "only with --record; choose a path outside it")
+    if args.record_reproduction:
+        recorded = target / "metrics.json"
+        if not recorded.is_file():
+            raise MomaError(f"--record-reproduction: {str(recorded)!r} is missing (record the bundle's metrics first: "
+                            "moma-eval BUNDLE --record)")
+        protocol_of(json.loads(recorded.read_text()), args)
+
+
+def protocol_of(recorded: dict, args) -> None:
+    """MomaError unless this evaluation's protocol is the one `recorded` was measured at."""
+    want = (recorded.get("eval_weights"), recorded.get("eval_utility_weights"), recorded.get("eval_episodes"))
+    if (args.weights, args.utility_weights, args.episodes) != want:
+        raise MomaError("--record-reproduction: use the recorded protocol (--weights, --utility-weights, --episodes "
+                        f"{want[0]}, {want[1]}, {want[2]})")
 
 
 def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> None:
@@ -97,14 +132,9 @@ def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> N
 
 
 def record_reproduction(target: Path, met: dict, args) -> None:
-    import json
-
     path = target / "metrics.json"
     recorded = json.loads(path.read_text())
-    if (args.weights, args.utility_weights, args.episodes) != (recorded.get("eval_weights"),
-                                                            recorded.get("eval_utility_weights"), recorded.get("eval_episodes")):
-        raise MomaError("--record-reproduction: use the recorded protocol (--weights, --utility-weights, --episodes "
-                        f"{recorded.get('eval_weights')}, {recorded.get('eval_utility_weights')}, {recorded.get('eval_episodes')})")
+    protocol_of(recorded, args)
     cpu = cpu_capability()
     recorded.setdefault("reproductions", {})[cpu] = {**met, "eval_threads": args.threads or None}
     atomic_write_json(path, recorded)

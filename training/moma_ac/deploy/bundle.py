@@ -137,9 +137,74 @@ def parse_manifest(text: bytes | str, where: str) -> dict:
     missing = [k for k in need if k not in m]
     if missing:
         raise BundleError(f"{where}: missing fields {', '.join(missing)}")
-    if not isinstance(m["agents"], list) or len(m["objectives"]) != m["omega_dim"]:
-        raise BundleError(f"{where}: inconsistent agents/objectives/omega_dim")
+    for key, check in _MANIFEST_FIELDS:
+        _check_field(m, key, check, where)
+    for key, check in _NETWORK_FIELDS:
+        _check_field(m["network"], key, check, where, "network.")
+    if len(m["objectives"]) != m["omega_dim"]:
+        raise BundleError(f"{where}: inconsistent agents/objectives/omega_dim ({len(m['objectives'])} objectives, "
+                          f"omega_dim {m['omega_dim']})")
+    for i, entry in enumerate(m["agents"]):
+        if not isinstance(entry, dict):
+            raise BundleError(f"{where}: agents[{i}] is {type(entry).__name__}, not an object")
     return m
+
+
+# What the loaders read of a manifest, each with its check: (field, (predicate, what it must be)). A missing or
+# ill-typed one is a BundleError naming it (not a KeyError or TypeError where it is first used).
+def _positive_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v > 0
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _strings(v) -> bool:
+    return isinstance(v, list) and all(isinstance(x, str) and x for x in v)
+
+
+def _bound(v) -> bool:
+    return v is None or _number(v)
+
+
+_STRING = (lambda v: isinstance(v, str) and v != "", "a non-empty string")
+_MANIFEST_FIELDS = (
+    ("task_id", _STRING), ("algorithm", _STRING),
+    ("objectives", (lambda v: _strings(v) and len(v) >= 1, "a non-empty list of strings")),
+    ("omega_dim", (_positive_int, "a positive integer")),
+    ("control_dt", (lambda v: _number(v) and v > 0, "a positive number")),
+    ("network", (lambda v: isinstance(v, dict), "an object")),
+    ("agents", (lambda v: isinstance(v, list) and len(v) >= 1, "a non-empty list")),
+)
+_NETWORK_FIELDS = (
+    ("input_obs_dim", (_positive_int, "a positive integer")),
+    ("hidden", (lambda v: isinstance(v, list) and all(_positive_int(h) for h in v), "a list of positive integers")),
+)
+_AGENT_FIELDS = (
+    ("index", (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer")),
+    ("name", _STRING),
+    ("actuated_joints", (lambda v: _strings(v) and len(v) >= 1, "a non-empty list of joint names")),
+    ("observation", (lambda v: isinstance(v, list) and len(v) >= 1 and all(
+        isinstance(p, list) and len(p) == 2 and _strings(p) and p[1] in ("position", "velocity") for p in v),
+        'a non-empty list of [joint, "position" | "velocity"]')),
+    ("observation_clip", (lambda v: isinstance(v, list) and all(
+        isinstance(c, list) and len(c) == 2 and all(_bound(b) for b in c) for c in v),
+        "a list of [low, high] (numbers or null)")),
+    ("act_dim", (_positive_int, "a positive integer")),
+    ("weights", (lambda v: isinstance(v, str) and v not in ("", ".", "..") and Path(v).name == v,
+                 "a file name in the bundle")),
+    ("sha256", (lambda v: isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v),
+                "a sha256 hex digest")),
+)
+
+
+def _check_field(d: dict, key: str, check, where: str, prefix: str = "") -> None:
+    ok, what = check
+    if key not in d:
+        raise BundleError(f"{where}: field {prefix}{key} is missing")
+    if not ok(d[key]):
+        raise BundleError(f"{where}: field {prefix}{key} must be {what}, not {json.dumps(d[key])[:60]}")
 
 
 @dataclass
@@ -255,21 +320,29 @@ def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> Ag
     """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only)."""
     m = read_manifest(bundle)
     entry = agent_entry(m, index, task_id)
-    path = Path(bundle) / str(entry.get("weights", ""))
+    path = Path(bundle) / entry["weights"]
     if not path.is_file():
         raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
     return agent_from_bytes(m, index, path.read_bytes(), path.name)
 
 
 def agent_entry(m: dict, index: int, task_id: str | None = None) -> dict:
-    """The manifest's entry of agent `index`, checked against the task and the index."""
+    """The manifest's entry of agent `index` (of a manifest parse_manifest checked), checked against the task and
+    the index, every field the loader reads checked too."""
     if task_id is not None and m["task_id"] != task_id:
         raise BundleError(f"bundle was trained for task {m['task_id']!r}, not {task_id!r}")
     if not isinstance(index, int) or not 0 <= index < len(m["agents"]):
         raise BundleError(f"bundle has agents 0..{len(m['agents']) - 1}; agent index {index!r} does not exist")
     entry = m["agents"][index]
-    if entry.get("index") != index:
+    where = f"manifest agents[{index}]"
+    _check_field(entry, "index", _AGENT_FIELDS[0][1], where)
+    if entry["index"] != index:
         raise BundleError(f"manifest entry {index} is labelled agent {entry.get('index')!r}: mismatched agent index")
+    for key, check in _AGENT_FIELDS[1:]:
+        _check_field(entry, key, check, where)
+    if len(entry["observation_clip"]) != len(entry["observation"]):
+        raise BundleError(f"{where}: field observation_clip has {len(entry['observation_clip'])} entries, observation "
+                          f"{len(entry['observation'])}")
     return entry
 
 
@@ -277,7 +350,7 @@ def agent_from_bytes(m: dict, index: int, data: bytes, name: str) -> AgentPolicy
     """Agent `index` of manifest `m` from its safetensors bytes (a file's, or a message's): sha256, format and
     every shape checked; `name` labels errors."""
     entry = agent_entry(m, index)
-    if sha256(data) != entry.get("sha256"):
+    if sha256(data) != entry["sha256"]:
         raise BundleError(f"{name}: sha256 does not match the manifest (file changed or corrupt)")
     try:
         tensors = st_load(data)
