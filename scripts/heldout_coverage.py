@@ -64,7 +64,8 @@ def main() -> None:
         sys.exit(2)
     returns, uw = np.array(recorded["returns"]), np.array(recorded["utility_weights"])
     task = team[0].manifest["task_id"]
-    cs = evaluate(bundle.team_policy(team), task, recorded["eval_weights"], a.episodes, seed=a.seed,
+    from moma_ac.core.evaluation import torch_team_policy  # moma-eval's forward: figures comparable to the record
+    cs = evaluate(torch_team_policy(team), task, recorded["eval_weights"], a.episodes, seed=a.seed,
                   max_episode_steps=a.max_steps, n_utility_weights=len(uw))
     # evaluate() takes the same equally spaced omegas moma-eval recorded: the rows line up
     assert cs.returns.shape == returns.shape and np.allclose(cs.utility_weights, uw), "omegas differ from the record"
