@@ -192,3 +192,16 @@ def test_eval_of_a_bundle_with_a_bad_manifest_field_is_one_line(shipped, key, va
     proc = run_cli("moma-eval", shipped, *EVAL)
     assert proc.returncode == 2, proc.stderr
     assert_one_line_error(proc, text)
+
+
+def test_distill_refuses_an_out_that_holds_other_data_before_distilling(tmp_path, actor_and_bundle):
+    """Before: moma-distill ran its whole distillation, then replaced --out whatever it held."""
+    _, teacher = actor_and_bundle
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "results.csv").write_text("1,2\n")
+    before = tree(tmp_path)
+    tiny = ["--candidates", "3", "--candidate-episodes", "1", "--iterations", "1", "--episodes", "4", "--tolerance",
+            "0", "--max-episode-steps", "12", "--no-progress"]
+    assert_one_line_error(run_cli("moma-distill", teacher, "--out", mine, *tiny), "holds files and is not a bundle")
+    assert tree(tmp_path) == before

@@ -23,7 +23,8 @@ def main(argv=None) -> int:
     p.add_argument("bundle", nargs="+", help="teacher bundle (moma-export --out), a shared multi-headed actor; more "
                    "bundles of the same task: their behaviours are candidates too (GPI over the union); the first "
                    "is the one the student starts from and is compared with")
-    p.add_argument("--out", required=True, help="bundle directory to write (replaced atomically)")
+    p.add_argument("--out", required=True, help="bundle directory to write: a new or empty directory or a previous "
+                   "bundle (replaced atomically); never a file or a directory of other files")
     p.add_argument("--threads", type=int, default=1, help="torch threads (the evaluation is bit-stable for a fixed count)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_dataclass_flags(p, DistillConfig)
@@ -32,6 +33,8 @@ def main(argv=None) -> int:
     cfg.check()
     if Path(args.out).resolve() in {Path(b).resolve() for b in args.bundle}:
         raise MomaError("--out must not be a teacher bundle (the card and the plot compare with it)")
+    if (problem := bundle.replaceable(Path(args.out))) is not None:  # before the distillation, not after it
+        raise MomaError(f"--out {problem}: moma-distill replaces only a previous bundle; choose a new directory")
     import torch
 
     from moma_ac.core.evaluation import EVAL_SEED, evaluate, evaluation_record
