@@ -32,7 +32,8 @@ def csv_rows(run_dir):
 def assert_eval_scalars_equal_csv(ea, rows):
     for name in metrics.NAMES:  # TensorBoard stores float32: equal to the CSV's value rounded to float32
         got = [(e.step, e.value) for e in ea.Scalars(f"eval/{name}")]
-        assert got == [(int(r["step"]), float(np.float32(float(r[name])))) for r in rows], name
+        # nan equal to nan: consistency is nan where eu_cs <= 0 (a short run's early evaluations)
+        np.testing.assert_array_equal(got, [(int(r["step"]), float(np.float32(float(r[name])))) for r in rows], name)
 
 
 def test_tensorboard_event_files_equal_metrics_csv(tmp_path):
@@ -101,6 +102,7 @@ def test_wandb_offline_run_holds_the_evaluations(tmp_path):
                if json.loads(line).get("type") == "history"]
     evals = [h for h in history if "eval/eum" in h]
     rows = csv_rows(out)
-    assert [(h["env_step"], *(h[f"eval/{k}"] for k in metrics.NAMES)) for h in evals] == \
-        [(int(r["step"]), *(pytest.approx(float(r[k]), rel=1e-12) for k in metrics.NAMES)) for r in rows]
+    # float(): W&B's history holds a nan as "NaN" (consistency where eu_cs <= 0)
+    assert [(h["env_step"], *(float(h[f"eval/{k}"]) for k in metrics.NAMES)) for h in evals] == \
+        [(int(r["step"]), *(pytest.approx(float(r[k]), rel=1e-12, nan_ok=True) for k in metrics.NAMES)) for r in rows]
     assert sum("eval/front.path" in h for h in history) == len(rows)
