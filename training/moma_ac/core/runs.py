@@ -71,8 +71,10 @@ def write_bundle_evaluation(out: Path, task_id: str, objectives, metrics: dict, 
     another policy's per-omega returns drawn beside, plotting.plot_per_omega)."""
     import numpy as np
 
+    from moma_ac.core.metrics import HV_REFERENCE
     from moma_ac.util.plotting import plot_front, plot_per_omega
     atomic_write_json(out / "metrics.json", {**metrics, "task_id": task_id, **record})
-    plot_front(np.asarray(record["returns"]), np.asarray(record["front"]), objectives, out / "front.png", title=title)
+    plot_front(np.asarray(record["returns"]), np.asarray(record["front"]), objectives, out / "front.png", title=title,
+               hv_ref=HV_REFERENCE)
     plot_per_omega(np.asarray(record["utility_weights"]), np.asarray(record["utility_returns"]), objectives,
                    out / "per_omega.png", title=title, before=before, before_label=before_label)

@@ -25,6 +25,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from moma_ac.core import external_env
 from moma_ac.deploy.taskspec import AgentSpec, TaskSpec
 from moma_ac.util.errors import MomaError
 
@@ -50,8 +51,13 @@ TASKS: dict[str, TaskDef] = {
 
 
 def check_task_id(task_id: str) -> TaskDef:
+    """The definition of a task id: one of TASKS, or an external env named by entry point (`momaland:<name>`,
+    `module:factory`: core.external_env), whose objectives come from the env itself."""
+    if external_env.is_external(task_id):
+        return external_env.task_def(task_id)
     if task_id not in TASKS:
-        raise MomaError(f"unknown task id {task_id!r}; valid: {', '.join(TASKS)}")
+        raise MomaError(f"unknown task id {task_id!r}; valid: {', '.join(TASKS)}, or momaland:<name> / "
+                        "module:factory for a MOMAland or PettingZoo parallel env")
     return TASKS[task_id]
 
 
@@ -272,7 +278,10 @@ class MomaEnv(ParallelEnv):
 
 
 def make(task_id: str, seed: int | None = None, max_episode_steps: int = 1000, render_mode: str | None = None) -> MomaEnv:
-    """Build the MOMA env for one of `TASKS`. Raises MomaError for an unknown id."""
+    """Build the MOMA env for one of `TASKS`, or an external env by entry point (core.external_env). Raises
+    MomaError for an unknown id."""
+    if external_env.is_external(task_id):
+        return external_env.ExternalEnv(task_id, seed=seed, max_episode_steps=max_episode_steps)
     return MomaEnv(task_id, seed=seed, max_episode_steps=max_episode_steps, render_mode=render_mode)
 
 

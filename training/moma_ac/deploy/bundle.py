@@ -181,13 +181,16 @@ _NETWORK_FIELDS = (
     ("input_obs_dim", (_positive_int, "a positive integer")),
     ("hidden", (lambda v: isinstance(v, list) and all(_positive_int(h) for h in v), "a list of positive integers")),
 )
+# what an observation entry reads: a MuJoCo joint's position or velocity, or entry k of an external env's
+# observation vector (core.external_env, which the ROS sim does not run)
+OBSERVATION_FIELDS = ("position", "velocity", "value")
 _AGENT_FIELDS = (
     ("index", (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer")),
     ("name", _STRING),
     ("actuated_joints", (lambda v: _strings(v) and len(v) >= 1, "a non-empty list of joint names")),
     ("observation", (lambda v: isinstance(v, list) and len(v) >= 1 and all(
-        isinstance(p, list) and len(p) == 2 and _strings(p) and p[1] in ("position", "velocity") for p in v),
-        'a non-empty list of [joint, "position" | "velocity"]')),
+        isinstance(p, list) and len(p) == 2 and _strings(p) and p[1] in OBSERVATION_FIELDS for p in v),
+        'a non-empty list of [joint, "position" | "velocity"] (or [name, "value"] of an external env)')),
     ("observation_clip", (lambda v: isinstance(v, list) and all(
         isinstance(c, list) and len(c) == 2 and all(_bound(b) for b in c) for c in v),
         "a list of [low, high] (numbers or null)")),
@@ -386,6 +389,7 @@ def _network_layers(tensors: dict, dims: tuple[int, ...], name: str) -> tuple:
 
 
 def load_team(bundle: str | Path) -> list[AgentPolicy]:
+    """Verify and load every agent of a bundle: [agent 0, agent 1, ...], each `policy(obs_i, omega) -> action`."""
     m = read_manifest(bundle)
     return [load_agent(bundle, i) for i in range(len(m["agents"]))]
 
