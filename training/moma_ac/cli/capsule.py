@@ -15,12 +15,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-capsule", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     pk = sub.add_parser("pack", help="capsule of every unfinished run's checkpoint under RUNS, at the same path under CAPSULES")
-    pk.add_argument("runs", type=Path)
-    pk.add_argument("capsules", type=Path)
+    pk.add_argument("runs", type=Path, help="directory of run directories (a sweep's --out); each unfinished run is packed")
+    pk.add_argument("capsules", type=Path, help="where the capsules go (one directory per run, the same relative paths)")
     pk.add_argument("--no-verify", action="store_true", help="skip replaying each capsule after packing it")
     up = sub.add_parser("unpack", help="recreate under RUNS the run of every capsule under CAPSULES that RUNS lacks")
-    up.add_argument("capsules", type=Path)
-    up.add_argument("runs", type=Path)
+    up.add_argument("capsules", type=Path, help="capsules written by moma-capsule pack")
+    up.add_argument("runs", type=Path, help="directory to rebuild the runs in (resume each with moma-train --resume)")
     up.add_argument("--allow-inexact", action="store_true",
                     help="where the replay differs from the packed buffer (another machine's MuJoCo), resume on the "
                          "replayed transitions anyway, recorded in the run's state as inexact_resumes")

@@ -13,9 +13,9 @@ from moma_ac.core.runs import load_run
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-overestimate", description=__doc__)
-    p.add_argument("run")
-    p.add_argument("--samples", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("run", help="run directory written by moma-train (its checkpoint's critics and actor)")
+    p.add_argument("--samples", type=int, default=100, help="(state, omega) samples, each one rollout (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampled start states and omegas (default: %(default)s)")
     p.add_argument("--json", default=None, help="write the result (summary, errors, estimates, realised) here")
     a = p.parse_args(argv)
     algo, spec, cfg, _ = load_run(Path(a.run))

@@ -11,7 +11,7 @@ from moma_ac.cli.common import run_cli
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-report", description=__doc__)
-    p.add_argument("sweep_dir")
+    p.add_argument("sweep_dir", help="sweep directory: <task>/<algo>/seed_<k>/metrics.json (moma-sweep --out)")
     p.add_argument("--out", default=None, help="default: SWEEP_DIR/report")
     p.add_argument("--bootstrap-reps", type=int, default=BOOTSTRAP_REPS,
                    help=f"rliable's stratified-bootstrap resamples for the IQM and P(a > b) intervals (default "

@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--address", default=None, help="existing Ray cluster (default: start a local one)")
     p.add_argument("--cpus", type=int, default=None, help="CPUs of the local Ray, i.e. runs at a time (default: all)")
     p.add_argument("--grid-size", type=int, default=5, help="outer-td3: fixed omegas in the grid")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     run = p.add_argument_group("run options (moma-train's; --threads 0 means 1 here: one CPU per Ray task)")
     add_dataclass_flags(run, RunConfig, skip=RUN_FLAGS_SET_BY_THE_SWEEP)
     hp = p.add_argument_group("algorithm hyperparameters (moma-train's; defaults: TD3 canon; DDPG: 1 critic, "
