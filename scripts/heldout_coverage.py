@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-HELDOUT_SEED = 50_000  # not moma-eval's (10,000), the distillation's candidates' (20,000) or rollouts' (30,000)
+HELDOUT_SEED = 50_000  # core.evaluation.HELDOUT_SEED: not the report protocol's (10,000), the selection one's (20,000) or rollouts' (30,000)
 
 
 def chosen_value(utility_weights: np.ndarray, chosen_on: np.ndarray, measured: np.ndarray) -> float:

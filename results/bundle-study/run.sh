@@ -42,7 +42,8 @@ if [ "$1" = check ]; then
   moma-export "$run" --out "runs/bundle-study/$name-bundle" --force  # the previous check's bundle, if any
   python scripts/episodes_per_omega.py "runs/bundle-study/$name-bundle" --gammas 0.99 0.995 0.999 1 \
     | tee "$keep/episodes_per_omega.txt"
-  exec moma-eval "runs/bundle-study/$name-bundle" --threads 1 --json "$keep/eval.json"
+  # the selection protocol: a check decides (which run to ship, when to stop), never on the reported figures
+  exec moma-eval "runs/bundle-study/$name-bundle" --protocol select --threads 1 --json "$keep/eval.json"
 fi
 name=$1; opts=${RUNS[$name]:?unknown run $name (run.sh lists them)}
 renice -n 19 $$ >/dev/null

@@ -91,3 +91,70 @@ def test_eum_reuses_coverage_episodes_only_for_identical_omegas():
     cs = evaluate(pol, "Hopper-3x1", n_weights=50, episodes_per_weight=2, max_episode_steps=15)
     assert pol.calls == 15  # the 50 utility omegas are the coverage omegas: nothing evaluated twice
     np.testing.assert_array_equal(cs.utility_returns, cs.returns)
+
+
+def test_the_three_protocols_share_no_start_and_no_omega():
+    """issue 40: choices on the selection protocol, figures on the report one, later figures on the held-out one:
+    no start state (reset seed) and no omega in two of them (d = 2 and 3)."""
+    from moma_ac.core.evaluation import HELDOUT, PROTOCOLS, REPORT, SEED_SPAN, SELECT
+    assert set(PROTOCOLS) == {"report", "select", "heldout"}
+    for a, b in ((REPORT, SELECT), (REPORT, HELDOUT), (SELECT, HELDOUT)):
+        assert abs(a.seed - b.seed) >= SEED_SPAN and max(a.episodes, b.episodes) < SEED_SPAN
+        assert not set(a.seeds()) & set(b.seeds())
+    for d in (2, 3):
+        sets = {p.name: np.concatenate([p.coverage_omegas(d), p.utility_omegas(d)]) for p in (REPORT, SELECT, HELDOUT)}
+        for a, b in (("report", "select"), ("report", "heldout"), ("select", "heldout")):
+            assert np.abs(sets[a][:, None] - sets[b][None]).max(-1).min() > 1e-6, (d, a, b)
+    # the held-out protocol: the midpoints of the 50-omega grid, 10 episodes each
+    grid = equally_spaced(50, 2)
+    np.testing.assert_allclose(HELDOUT.utility_omegas(2), (grid[:-1] + grid[1:]) / 2, atol=1e-15)
+    assert HELDOUT.episodes == 10 and len(HELDOUT.utility_omegas(2)) == 49
+
+
+def test_the_report_protocol_is_todays_evaluation_bit_for_bit():
+    from moma_ac.core.evaluation import EVAL_SEED, REPORT, evaluate_protocol
+    assert (REPORT.seed, REPORT.episodes, REPORT.weights, REPORT.utility_weights) == (EVAL_SEED, 5, 100, 50)
+    np.testing.assert_array_equal(REPORT.coverage_omegas(2), equally_spaced(100, 2))
+    np.testing.assert_array_equal(REPORT.utility_omegas(3), equally_spaced(50, 3))
+    kw = dict(n_weights=6, n_utility_weights=4, episodes_per_weight=2, max_episode_steps=12)
+    a = evaluate(CountingPolicy(), "HalfCheetah-2x3", kw["n_weights"], kw["episodes_per_weight"],
+                 n_utility_weights=4, max_episode_steps=12)
+    b = evaluate_protocol(CountingPolicy(), "HalfCheetah-2x3", "report", **kw)
+    np.testing.assert_array_equal(a.episode_returns, b.episode_returns)
+    np.testing.assert_array_equal(a.utility_returns, b.utility_returns)
+    np.testing.assert_equal(a.metrics(), b.metrics())  # nan where eu_cs <= 0, compared as nan
+
+
+def test_selection_protocol_starts_and_omegas_and_the_refused_counts():
+    from moma_ac.core.evaluation import SELECT, evaluate_protocol, omega_set, selection_omegas
+    from moma_ac.util.errors import MomaError
+    cs = evaluate_protocol(CountingPolicy(), "HalfCheetah-2x3", "select", n_weights=4, n_utility_weights=2,
+                           episodes_per_weight=1, max_episode_steps=5)
+    np.testing.assert_allclose(cs.weights[:, 0], [0.9375, 0.6875, 0.4375, 0.1875])  # quarter points of 4 cells
+    np.testing.assert_allclose(cs.utility_weights[:, 0], [0.875, 0.375])
+    assert len(selection_omegas(100, 2)) == 100 and SELECT.seed not in range(10_000, 10_005)
+    for n in range(1, 201):  # any count of candidates (moma-distill --candidates) misses the other protocols' omegas
+        selection_omegas(n, 2)
+    with pytest.raises(MomaError, match="unknown omega grid"):
+        omega_set("cells", 3, 2)
+    with pytest.raises(MomaError, match="debiased"):
+        evaluate_protocol(CountingPolicy(), "HalfCheetah-2x3", "select", debiased=True, n_weights=2)
+
+
+def test_debiased_chooses_on_the_selection_starts_and_measures_on_the_evaluations():
+    from moma_ac.core.evaluation import SELECT, evaluate_protocol
+    kw = dict(n_weights=5, n_utility_weights=3, episodes_per_weight=2, max_episode_steps=20)
+    cs = evaluate_protocol(CountingPolicy(), "HalfCheetah-2x3", "report", debiased=True, **kw)
+    plain = evaluate_protocol(CountingPolicy(), "HalfCheetah-2x3", "report", **kw)
+    np.testing.assert_array_equal(cs.returns, plain.returns)  # the report figures are untouched
+    m, p = cs.metrics(), plain.metrics()
+    np.testing.assert_equal({k: m[k] for k in p}, p)
+    assert "eu_cs_debiased" not in p
+    chosen = evaluate(CountingPolicy(), "HalfCheetah-2x3", 5, SELECT.episodes, seed=SELECT.seed, n_utility_weights=0,
+                      max_episode_steps=20)
+    np.testing.assert_array_equal(cs.selection_returns, chosen.returns)
+    best = np.argmax(cs.utility_weights @ chosen.returns.T, axis=1)
+    want = float(np.mean([u @ cs.returns[k] for u, k in zip(cs.utility_weights, best)]))
+    assert m["eu_cs_debiased"] == pytest.approx(want, abs=1e-9)
+    np.testing.assert_equal(m["consistency_debiased"], metrics.consistency(m["eum"], want))
+    assert m["eu_cs_debiased"] <= m["eu_cs"] + 1e-9  # never above the max over the same returns

@@ -168,3 +168,42 @@ def test_preference_off_the_simplex_is_refused_not_normalised():
     assert validate([[0.25, 0.75], [1, 0]], 2).shape == (2, 2)
     with pytest.raises(MomaError, match=r"^row 1: preference \[0.5, 0.6\] sums to 1.1"):
         validate([[0.25, 0.75], [0.5, 0.6]], 2)
+
+
+def test_debiased_eu_cs_removes_the_max_over_noisy_means_bias():
+    """A synthetic noisy evaluation (issue 40, item 5): 100 coverage policies on a 2-objective task whose true
+    mean returns lie on a line (every one equally good under every omega), each measured as a five-episode mean with
+    large per-episode noise. eu_cs, the best of 100 noisy means on the evaluation's own episodes, is biased upwards
+    against the true means; eu_cs_debiased (chosen on independent selection episodes, valued on the evaluation's)
+    is unbiased for the true utility of the point it chose, and so never above the true best."""
+    rng = np.random.default_rng(0)
+    W, E, sd = 100, 5, 200.0
+    t = np.linspace(0, 1, W)
+    true = np.stack([1000 * t, 1000 * (1 - t)], axis=1)  # w . v = 1000 * (w0 t + w1 (1 - t))
+    u = equally_spaced(50, 2)
+    true_best = float((u @ true.T).max(axis=1).mean())
+    biased, debiased, true_of_chosen = [], [], []
+    for _ in range(200):
+        measured = true + rng.normal(0, sd, (W, E, 2)).mean(1)
+        chosen_on = true + rng.normal(0, sd, (W, E, 2)).mean(1)
+        biased.append(metrics.expected_utility(metrics.pareto_front(measured), weights=u))
+        d = metrics.debiased(500.0, u, chosen_on, measured)
+        debiased.append(d["eu_cs_debiased"])
+        true_of_chosen.append(metrics.chosen_utility(u, chosen_on, true))
+        assert d["consistency_debiased"] == metrics.consistency(500.0, d["eu_cs_debiased"])
+    se = sd / np.sqrt(E) / np.sqrt(200)  # standard error of one omega's mean over the trials (an upper bound)
+    assert np.mean(biased) - true_best > 100  # the winner's curse: far above the true front
+    assert abs(np.mean(debiased) - np.mean(true_of_chosen)) < 4 * se  # unbiased for what it chose
+    assert np.mean(debiased) <= true_best + 4 * se
+    # the same returns for choosing and measuring give eu_cs back (over all rows, as the front's max)
+    measured = true + rng.normal(0, sd, (W, E, 2)).mean(1)
+    assert metrics.chosen_utility(u, measured, measured) == pytest.approx(
+        metrics.expected_utility(metrics.pareto_front(measured), weights=u), abs=1e-9)
+
+
+def test_debiased_consistency_follows_consistencys_sign_rule():
+    u = np.array([[1.0, 0.0], [0.0, 1.0]])
+    neg = metrics.debiased(-5.0, u, np.array([[1.0, -3.0], [-3.0, 1.0]]), np.array([[-1.0, -3.0], [-3.0, -1.0]]))
+    assert neg["eu_cs_debiased"] == -1.0 and np.isnan(neg["consistency_debiased"])
+    pos = metrics.debiased(1.0, u, np.array([[1.0, 0.0], [0.0, 1.0]]), np.array([[2.0, 0.0], [0.0, 2.0]]))
+    assert pos == {"eu_cs_debiased": 2.0, "consistency_debiased": 0.5}

@@ -252,3 +252,44 @@ def test_gpi_bound_script_scores_the_teacher_and_the_teacher_at_the_targets(acto
     assert bad.returncode == 2 and "gpi_bound: error: tolerance is a share" in bad.stderr
     bad = subprocess.run([*script, str(path), "--tolerance-abs", "-1"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "gpi_bound: error: tolerance_abs is utility units >= 0" in bad.stderr
+
+
+def report_protocol_starts_and_omegas(d: int):
+    """Every reset seed and every omega the report protocol (the recorded figures) uses, at its defaults."""
+    from moma_ac.core.evaluation import REPORT
+    omegas = np.concatenate([REPORT.coverage_omegas(d), REPORT.utility_omegas(d)])
+    return set(REPORT.seeds()), omegas
+
+
+def test_distillation_never_scores_on_the_report_protocols_starts_or_omegas(actor_and_bundle, cheetah_spec,
+                                                                             monkeypatch):
+    """The rule of issue 40: every choice the distillation makes (its candidates' scores, the teacher and omega each
+    target is taught) comes from the selection protocol. Instrumented: every env reset's seed during distill() and
+    every omega its scoring evaluates (core.evaluation.run_episodes, which evaluate() steps; DAgger play goes through
+    studies.distill's own binding) must miss the report protocol's starts and omegas."""
+    from moma_ac.core import evaluation, testbed
+    actor, _ = actor_and_bundle
+    seeds, scored = [], []
+    reset = testbed.MomaEnv.reset_arrays
+
+    def recording_reset(self, seed=None):
+        seeds.append(seed)
+        return reset(self, seed=seed)
+
+    episodes = evaluation.run_episodes
+
+    def recording_episodes(policy, envs, weights, seeds_, visit=None):
+        scored.append(np.asarray(weights, dtype=np.float64))
+        return episodes(policy, envs, weights, seeds_, visit)
+
+    monkeypatch.setattr(testbed.MomaEnv, "reset_arrays", recording_reset)
+    monkeypatch.setattr(evaluation, "run_episodes", recording_episodes)
+    cfg = DistillConfig(candidates=100, candidate_episodes=2, iterations=2, episodes=3, epochs=1, max_episode_steps=3)
+    distill(actor, cheetah_spec.task_id, cfg, progress=False)
+    report_seeds, report_omegas = report_protocol_starts_and_omegas(cheetah_spec.n_objectives)
+    assert seeds and None not in seeds
+    assert not set(seeds) & report_seeds, sorted(set(seeds) & report_seeds)
+    scored = np.concatenate(scored)
+    assert len(scored) == 100 * 2  # the candidates' episodes, all of them seen
+    nearest = np.abs(scored[:, None] - report_omegas[None]).max(-1).min()
+    assert nearest > 1e-6, f"a scored omega is a report omega ({nearest})"

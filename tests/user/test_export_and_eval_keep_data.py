@@ -159,8 +159,23 @@ def test_eval_record_writes_the_evaluation_into_the_bundle(tmp_path, shipped):
     changed = {k for k in after if after[k] != before[k]}
     assert {"manifest.json", "metrics.json", "front.png", "per_omega.png", "TRAINING.md"} == changed
     recorded = json.loads((shipped / "metrics.json").read_text())
-    assert recorded["eval_weights"] == 2 and "consistency_gap" in recorded
+    assert recorded["eval_weights"] == 2 and "consistency_gap" in recorded and recorded["protocol"] == "report"
     assert "consistency_gap" in (shipped / "TRAINING.md").read_text()
+
+
+def test_eval_protocol_and_debiased_are_recorded_with_their_figures(tmp_path, shipped):
+    """issue 40: moma-eval --protocol select|report|heldout (default report) and --debiased; --record writes the
+    protocol beside the figures, --record-reproduction refuses another protocol than the recorded one."""
+    proc = run_cli("moma-eval", shipped, *EVAL, "--protocol", "heldout", "--debiased", "--record", "--threads", "1",
+                   cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "eu_cs_debiased=" in proc.stdout and "consistency_debiased=" in proc.stdout and "heldout protocol" in proc.stdout
+    recorded = json.loads((shipped / "metrics.json").read_text())
+    assert recorded["protocol"] == "heldout" and {"eu_cs_debiased", "consistency_debiased"} <= set(recorded)
+    assert recorded["utility_weights"] == [[0.5, 0.5]]  # the midpoint of the 2-omega grid
+    assert_one_line_error(run_cli("moma-eval", shipped, *EVAL, "--record-reproduction"), "--protocol heldout")
+    assert_one_line_error(run_cli("moma-eval", shipped, *EVAL, "--protocol", "select", "--debiased"),
+                          "selection protocol's starts")
 
 
 def test_eval_record_reproduction_without_a_recorded_evaluation_is_one_line(tmp_path, shipped):

@@ -15,7 +15,7 @@ from moma_ac.util.errors import MomaError
 from moma_ac.core.metrics import NAMES, summary_line
 from moma_ac.cli.common import add_dataclass_flags, run_cli
 
-PROTOCOL = {"eval_weights": 100, "eval_utility_weights": 50, "eval_episodes": 5}
+PROTOCOL = {"protocol": "report", "eval_weights": 100, "eval_utility_weights": 50, "eval_episodes": 5}
 
 
 def main(argv=None) -> int:
@@ -37,7 +37,7 @@ def main(argv=None) -> int:
         raise MomaError(f"--out {problem}: moma-distill replaces only a previous bundle; choose a new directory")
     import torch
 
-    from moma_ac.core.evaluation import EVAL_SEED, evaluate, evaluation_record
+    from moma_ac.core.evaluation import evaluate_protocol, evaluation_record
     from moma_ac.util.io import atomic_write_json, atomic_write_text, ensure_writable_dir
     from moma_ac.core.training import actor_policy
     from moma_ac.core.runs import write_bundle_evaluation
@@ -54,7 +54,8 @@ def main(argv=None) -> int:
     student, targets, log = distill(teachers, task_id, cfg, progress=not args.no_progress)
 
     def evaluated(actor):
-        cs = evaluate(actor_policy(actor), task_id, 100, 5, seed=EVAL_SEED, max_episode_steps=cfg.max_episode_steps)
+        # the figures (report protocol); every choice was made on the selection protocol's (studies.distill)
+        cs = evaluate_protocol(actor_policy(actor), task_id, "report", max_episode_steps=cfg.max_episode_steps)
         return {**cs.metrics(), **PROTOCOL, "eval_threads": args.threads, "eval_max_episode_steps": cfg.max_episode_steps,
                 "eval_cpu": cpu_capability()}, cs
 

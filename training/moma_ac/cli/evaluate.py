@@ -10,7 +10,7 @@ from pathlib import Path
 from moma_ac.deploy import bundle
 from moma_ac.core.device import cpu_capability
 from moma_ac.util.errors import MomaError
-from moma_ac.core.evaluation import EVAL_SEED, bundle_team_policy, evaluate, evaluation_record
+from moma_ac.core.evaluation import PROTOCOLS, bundle_team_policy, evaluate_protocol, evaluation_record
 from moma_ac.core.metrics import summary_line
 from moma_ac.util.io import atomic_write_json, ensure_writable_dir
 from moma_ac.util.plotting import plot_front
@@ -23,10 +23,20 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-eval", description=__doc__,
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("target", help="run directory (moma-train --out) or bundle directory (moma-export --out)")
-    p.add_argument("--weights", type=int, default=100, help="equally spaced omegas of the coverage set")
-    p.add_argument("--utility-weights", type=int, default=50, help="equally spaced omegas of the paper's EUM")
-    p.add_argument("--episodes", type=int, default=5, help="deterministic episodes per omega")
-    p.add_argument("--seed", type=int, default=EVAL_SEED, help="episode e starts from reset(seed + e)")
+    p.add_argument("--protocol", choices=tuple(PROTOCOLS), default="report", help="report: the recorded figures "
+                   "(100 + 50 equally spaced omegas, starts 10000+, 5 episodes), never a choice; select: for every "
+                   "choice (other starts and omegas); heldout: the 50-omega grid's midpoints, fresh starts, 10 "
+                   "episodes (docs/training.md, *Protocols*)")
+    p.add_argument("--weights", type=int, default=None, help="omegas of the coverage set (default: the protocol's, 100)")
+    p.add_argument("--utility-weights", type=int, default=None, help="omegas of the paper's EUM (default: the "
+                   "protocol's, 50)")
+    p.add_argument("--episodes", type=int, default=None, help="deterministic episodes per omega (default: the "
+                   "protocol's)")
+    p.add_argument("--seed", type=int, default=None, help="episode e starts from reset(seed + e) (default: the "
+                   "protocol's)")
+    p.add_argument("--debiased", action="store_true", help="also eu_cs_debiased and consistency_debiased: each EUM "
+                   "omega's front point chosen on the selection protocol's starts, valued on this protocol's (one "
+                   "more coverage evaluation)")
     p.add_argument("--batch-size", type=int, default=0, help="episodes stepped together (0 = all)")
     p.add_argument("--png", default=None, help="write the Pareto-front plot here (no plot without it; --record writes "
                    "the bundle's own front.png); not inside a bundle without --record")
@@ -42,6 +52,11 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = default); results are bit-stable "
                    "for a fixed thread count")
     args = p.parse_args(argv)
+    protocol = PROTOCOLS[args.protocol]
+    for name, value in (("weights", protocol.weights), ("utility_weights", protocol.utility_weights),
+                        ("episodes", protocol.episodes), ("seed", protocol.seed)):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     target = Path(args.target)
     check_outputs(target, args)  # before the evaluation: a refusal costs nothing and writes nothing
     if args.threads:
@@ -63,10 +78,14 @@ def main(argv=None) -> int:
             raise MomaError("--workers > 1 evaluates bundles only (moma-export the run first)")
         import functools
         factory = functools.partial(bundle_team_policy, str(target))
-    cs = evaluate(policy, task, args.weights, args.episodes, seed=args.seed, batch_size=args.batch_size or None,
-                  workers=args.workers, policy_factory=factory, n_utility_weights=args.utility_weights)
+    import dataclasses
+    protocol = dataclasses.replace(protocol, seed=args.seed)
+    cs = evaluate_protocol(policy, task, protocol, debiased=args.debiased, n_weights=args.weights,
+                           n_utility_weights=args.utility_weights, episodes_per_weight=args.episodes,
+                           batch_size=args.batch_size or None, workers=args.workers, policy_factory=factory)
     met = cs.metrics()
-    print(f"{task}  {summary_line(met)}  ({args.weights} + {args.utility_weights} omegas x {args.episodes} episodes)")
+    print(f"{task}  {summary_line(met)}  ({args.protocol} protocol: {args.weights} + {args.utility_weights} omegas x "
+          f"{args.episodes} episodes)")
     if args.record:
         record_bundle(target, task, objectives, met, cs, args)
     if args.record_reproduction:
@@ -77,7 +96,7 @@ def main(argv=None) -> int:
         print(f"front plot: {args.png}")
     if args.json:
         ensure_writable_dir(Path(args.json).parent)
-        atomic_write_json(args.json, {**met, "task_id": task, **evaluation_record(cs)})
+        atomic_write_json(args.json, {**met, "protocol": args.protocol, "task_id": task, **evaluation_record(cs)})
     return 0
 
 
@@ -108,6 +127,8 @@ def protocol_of(recorded: dict, args) -> None:
     if (args.weights, args.utility_weights, args.episodes) != want:
         raise MomaError("--record-reproduction: use the recorded protocol (--weights, --utility-weights, --episodes "
                         f"{want[0]}, {want[1]}, {want[2]})")
+    if args.protocol != recorded.get("protocol", "report"):  # records before the field: the report protocol
+        raise MomaError(f"--record-reproduction: use the recorded protocol (--protocol {recorded.get('protocol', 'report')})")
 
 
 def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> None:
@@ -116,7 +137,7 @@ def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> N
     from moma_ac.core.runs import write_bundle_evaluation
 
     manifest = bundle.read_manifest(target)
-    metrics = {**met, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,
+    metrics = {**met, "protocol": args.protocol, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,
                "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_threads": args.threads or None,
                "eval_cpu": cpu_capability()}
     record = evaluation_record(cs)

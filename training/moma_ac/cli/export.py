@@ -43,6 +43,7 @@ def main(argv=None) -> int:
         if full_protocol and last.get("step") == state["step"] else None
     if record is not None:
         metrics["eval_threads"] = run["threads"]  # moma-eval --threads N reproduces it bit for bit
+        metrics["protocol"] = "report"  # the run's evaluation is the report protocol's (core.evaluation.PROTOCOLS)
     if args.evaluate:
         import torch
 
@@ -50,7 +51,7 @@ def main(argv=None) -> int:
         from moma_ac.core.training import actor_policy
         torch.set_num_threads(1)  # what `moma-eval --threads 1` reproduces bit for bit
         cs = evaluate(actor_policy(actor), spec.task_id, 100, 5, seed=EVAL_SEED)
-        metrics = {**cs.metrics(), "step": state["step"], "eval_weights": 100, "eval_utility_weights": 50,
+        metrics = {**cs.metrics(), "protocol": "report", "step": state["step"], "eval_weights": 100, "eval_utility_weights": 50,
                    "eval_episodes": 5, "eval_threads": 1}
         record = evaluation_record(cs)
         front = record["front"]

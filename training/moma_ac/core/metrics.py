@@ -14,6 +14,9 @@ Pure functions of arrays; caveats:
 - `consistency_gap` = EU_cs - EUM: the utility the conditioned policy gives up, on average over the omegas,
   against the best front point for each (0: every omega gets the best front point for itself; > 0: it falls
   short). It reads the same whatever the utilities' signs, and is defined wherever both are.
+- `eu_cs_debiased` (moma-eval --debiased): EU_cs with each omega's front point chosen on the selection
+  protocol's starts and valued on the evaluation's own (the max over 100 noisy means overstates the front where
+  episodes vary: Walker2d-2x3 by 16%); `consistency_debiased` = EUM / it, by consistency's sign rule.
 - `consistency` = EUM / EU_cs where EU_cs > 0, else nan: the share of what its own coverage set offers that the
   conditioned policy delivers (1.0: as good as its front; below 1 it falls short, below 0 it delivers a negative
   utility). A ratio reads that way only over a positive denominator: with EU_cs < 0 it turns over (eum -9.5,
@@ -97,6 +100,27 @@ def consistency_gap(eum_value: float, eu_cs: float) -> float:
     return float(eu_cs) - float(eum_value)
 
 
+def chosen_utility(utility_weights: np.ndarray, chosen_on: np.ndarray, measured: np.ndarray) -> float:
+    """Mean over the omegas u of u . measured[k*], k* = argmax_k u . chosen_on[k]: the coverage set's expected
+    utility when each omega's point is picked on one set of episodes (chosen_on [W, d]) and scored on another
+    (measured [W, d], the same W coverage omegas). chosen_on = measured is expected_utility over the rows."""
+    u = np.asarray(utility_weights, dtype=np.float64)
+    best = np.argmax(u @ np.asarray(chosen_on, dtype=np.float64).T, axis=1)
+    return float(np.einsum("ud,ud->u", u, np.asarray(measured, dtype=np.float64)[best]).mean())
+
+
+DEBIASED = ("eu_cs_debiased", "consistency_debiased")  # moma-eval --debiased only (not in NAMES: records without it)
+
+
+def debiased(eum_value: float, utility_weights: np.ndarray, chosen_on: np.ndarray, measured: np.ndarray) -> dict:
+    """eu_cs_debiased: EU_cs with each utility omega's coverage-set point chosen on the selection starts'
+    returns (chosen_on) and valued by its returns on the evaluation's own starts (measured): the max over W noisy
+    means (eu_cs, biased upwards where episodes vary) replaced by one independent measurement of the point the max
+    picked. consistency_debiased = eum / eu_cs_debiased by consistency's sign rule (nan where it is <= 0)."""
+    cs = chosen_utility(utility_weights, chosen_on, measured) if len(utility_weights) else float("nan")
+    return {"eu_cs_debiased": cs, "consistency_debiased": consistency(eum_value, cs)}
+
+
 def derived_metrics(m: dict) -> dict:
     """`m` with consistency and consistency_gap (re)computed from its eum and eu_cs: a record written before
     the gap existed, or with the former consistency (eum / eu_cs for any sign), reads as a new one. Returned
@@ -123,6 +147,9 @@ def summary_line(m: dict) -> str:
     """One line with every metric, the names as stored (for the CLIs' output); consistency and its gap derived
     from eum and eu_cs (derived_metrics), so an older record prints as a new one."""
     m = derived_metrics(m)
-    return (f"eum={m['eum']:.2f} eu_cs={m['eu_cs']:.2f} consistency={m['consistency']:.3f} "
+    line = (f"eum={m['eum']:.2f} eu_cs={m['eu_cs']:.2f} consistency={m['consistency']:.3f} "
             f"consistency_gap={m['consistency_gap']:.2f} hv={m['hv']:.4g} "
             f"cardinality={m['cardinality']} sparsity={m['sparsity']:.4g}")
+    if m.get("eu_cs_debiased") is not None:  # moma-eval --debiased
+        line += f" eu_cs_debiased={m['eu_cs_debiased']:.2f} consistency_debiased={m['consistency_debiased']:.3f}"
+    return line

@@ -6,8 +6,10 @@ themselves). Generalised policy improvement (Barreto et al. 2017) says acting as
 at least as good as any of them; distillation puts that choice back into the one network, so each agent still
 maps (o_i, w) -> a_i alone, decentralised, with nothing added to deployment.
 
-1. Candidates: the teacher conditioned on C equally spaced omegas, its mean vector return V_c from start states
-   that are not the evaluation's (CANDIDATE_SEED, not evaluation.EVAL_SEED).
+1. Candidates: the teacher conditioned on C omegas of the selection protocol (evaluation.SELECT: C equal cells' quarter
+   points, no report or held-out omega), its mean vector return V_c from the selection protocol's start
+   states (CANDIDATE_SEED = evaluation.SELECT_SEED, never the report's EVAL_SEED): no choice sees a reported start
+   or omega (tests/studies/test_distill.py pins it).
 2. Target omega of any w (TargetMap): the teacher's own behaviour at w is estimated by the nearest candidate's
    V. Within `tolerance` * |best utility| + `tolerance_abs` of the best candidate under w (numpy.isclose's rtol and
    atol) it is kept (target w itself);
@@ -32,11 +34,11 @@ import numpy as np
 import torch
 
 from moma_ac.util.errors import MomaError
-from moma_ac.core.evaluation import evaluate, EnvPool, run_episodes
+from moma_ac.core.evaluation import HELDOUT_SEED, SELECT, SELECT_SEED, evaluate, EnvPool, run_episodes, selection_omegas
 from moma_ac.core.networks import MultiHeadActor, load_linears
 from moma_ac.deploy.omega import sample_simplex
 
-CANDIDATE_SEED = 20_000  # candidate episode e starts from reset(CANDIDATE_SEED + e): not an evaluation start
+CANDIDATE_SEED = SELECT_SEED  # candidate episode e starts from reset(CANDIDATE_SEED + e): the selection protocol's
 ROLLOUT_SEED = 30_000  # DAgger episode k of round r starts from reset(ROLLOUT_SEED + r * 1000 + k)
 
 
@@ -49,7 +51,7 @@ class DistillConfig:
     """utility units also allowed: a share of |best| is ~0 where utilities are ~0 (HalfCheetah's slow, efficient
     gaits at omega_forward 0.1-0.2, off the convex hull, are the front's hypervolume at almost no utility)"""
     candidates: int = 100
-    """equally spaced omegas the teacher is evaluated at (the candidate behaviours)"""
+    """selection-protocol omegas the teacher is evaluated at (the candidate behaviours: quarter points of equal cells)"""
     candidate_episodes: int = 5
     """episodes per candidate omega"""
     iterations: int = 4
@@ -83,6 +85,9 @@ class DistillConfig:
                      "max_episode_steps"):
             if getattr(self, name) < 1:
                 raise MomaError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.episodes > 1000 or ROLLOUT_SEED + self.iterations * 1000 > HELDOUT_SEED:
+            raise MomaError("episodes <= 1000 and iterations <= 20: the DAgger starts (ROLLOUT_SEED + round * 1000 + k) "
+                            "stay off the held-out protocol's")
         if not self.play_noise >= 0:
             raise MomaError(f"play_noise is an action std >= 0, got {self.play_noise}")
         if not 0 <= self.vertex_share <= 1 or not self.learning_rate > 0:
@@ -138,11 +143,13 @@ def actor_from_team(agents) -> MultiHeadActor:
 
 
 def candidate_map(teachers: list[MultiHeadActor], task_id: str, cfg: DistillConfig, pool: EnvPool) -> TargetMap:
-    """Each teacher at cfg.candidates equally spaced omegas, from the same candidate start states."""
+    """Each teacher at cfg.candidates omegas of the selection protocol, from its start states (CANDIDATE_SEED)."""
     from moma_ac.core.training import actor_policy
 
+    selection_omegas(cfg.candidates, teachers[0].n_objectives)  # refused where it meets a reported omega
     sets = [evaluate(actor_policy(t), task_id, cfg.candidates, cfg.candidate_episodes, seed=CANDIDATE_SEED,
-                     pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0) for t in teachers]
+                     pool=pool, max_episode_steps=cfg.max_episode_steps, n_utility_weights=0, grid=SELECT.grid)
+            for t in teachers]
     sources = np.repeat(np.arange(len(sets)), [len(cs.weights) for cs in sets])
     return TargetMap(np.concatenate([cs.weights for cs in sets]), np.concatenate([cs.returns for cs in sets]),
                      cfg.tolerance, sources, cfg.tolerance_abs)
@@ -266,4 +273,5 @@ def fit(student: MultiHeadActor, opt, obs, w, label, cfg: DistillConfig) -> floa
 
 
 def settings_record(cfg: DistillConfig) -> dict:
-    return {**asdict(cfg), "candidate_seed": CANDIDATE_SEED, "rollout_seed": ROLLOUT_SEED}
+    return {**asdict(cfg), "candidate_protocol": SELECT.name, "candidate_grid": SELECT.grid,
+            "candidate_seed": CANDIDATE_SEED, "rollout_seed": ROLLOUT_SEED}
