@@ -157,7 +157,7 @@ def record_reproduction(target: Path, met: dict, args) -> None:
     recorded = json.loads(path.read_text())
     protocol_of(recorded, args)
     cpu = cpu_capability()
-    recorded.setdefault("reproductions", {})[cpu] = {**met, "eval_threads": args.threads or None}
+    recorded.setdefault("reproductions", {})[cpu] = {**met, "protocol": args.protocol, "eval_threads": args.threads or None}
     atomic_write_json(path, recorded)
     print(f"recorded in {path} as the reproduction on {cpu}")
 
