@@ -189,3 +189,39 @@ def test_a_killed_outer_loop_sweep_resumed_from_capsules_in_a_fresh_tree_ends_li
     for run in ("", "omega_0", "omega_1"):
         rel = Path("Hopper-3x1", "outer-td3", "seed_0", run, "metrics.json")
         assert strip(cut / rel) == strip(whole / rel), run
+
+
+def test_a_capsule_packed_before_checksums_unpacks_with_one_warning_and_a_damaged_one_is_refused(tmp_path, monkeypatch):
+    """The studies' committed capsules were packed before checkpoints carried checksums (their state.json has no
+    sha256 map): one warning, and the run resumes bit for bit. A capsule whose networks changed after packing is
+    refused (their sha256 is the checkpoint's)."""
+    import warnings
+
+    from moma_ac.util import errors
+    MomaWarning = getattr(errors, "MomaWarning", UserWarning)  # (runs on the version before, and fails)
+    whole = Trainer(RunConfig(out=str(tmp_path / "whole"), **COMMON), CFG, progress=False)
+    whole.train()
+    runs, caps = tmp_path / "runs", tmp_path / "caps"
+    interrupted_run(runs / "hop", monkeypatch)
+    capsule.pack(runs / "hop", caps / "hop")
+    good = caps / "hop" / "model.safetensors"
+    shutil.copytree(caps / "hop", tmp_path / "damaged" / "hop")
+    data = bytearray((tmp_path / "damaged" / "hop" / "model.safetensors").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (tmp_path / "damaged" / "hop" / "model.safetensors").write_bytes(bytes(data))
+    with pytest.raises(MomaError, match="model.safetensors does not match its sha256"):
+        capsule.unpack(tmp_path / "damaged" / "hop", tmp_path / "elsewhere" / "hop", progress=False)
+    assert not (tmp_path / "elsewhere" / "hop" / "checkpoint").exists() and good.is_file()
+
+    state = json.loads((caps / "hop" / "state.json").read_text())
+    del state["sha256"]  # as packed by the version before
+    (caps / "hop" / "state.json").write_text(json.dumps(state))
+    shutil.rmtree(runs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        capsule.unpack(caps / "hop", runs / "hop", progress=False)
+        resumed = Trainer(RunConfig(out=str(runs / "hop"), **COMMON), CFG, resume=True, progress=False)
+    said = [str(w.message) for w in caught if issubclass(w.category, MomaWarning)]
+    assert len(said) == 1 and "no checksum of its networks" in said[0], said  # the unpacked checkpoint has them
+    resumed.train()
+    assert_ended_alike(whole, resumed, runs / "hop" / "metrics.json")

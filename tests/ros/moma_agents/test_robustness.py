@@ -293,7 +293,7 @@ def test_stack_launcher_stops_every_node_when_signalled(actor_and_bundle, sig):
             line = stack.stdout.readline()
         os.kill(stack.pid, sig)
         rest, _ = stack.communicate(timeout=30)
-        assert stack.returncode == 130 and "interrupted; stopping" in rest, rest
+        assert stack.returncode == 128 + sig and f"interrupted by {signal.Signals(sig).name}; stopping" in rest, rest
         for pid in pids:  # reaped by the launcher: no such process any more
             with pytest.raises(ProcessLookupError):
                 os.kill(pid, 0)
@@ -369,8 +369,8 @@ def test_interrupted_training_resumes_without_lost_or_duplicated_rows(tmp_path, 
     # ~1900 steps (~15 s here) of training remain after the first checkpoint, the signal comes within 2 s:
     # finishing means it was lost
     assert proc.returncode != 0, "the run finished: the signal was not handled"
-    if sig in (signal.SIGINT, signal.SIGTERM):  # unwinds cleanly: one line, exit code 130
-        assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    if sig in (signal.SIGINT, signal.SIGTERM):  # unwinds cleanly, checkpoint written: exit 130 / 143
+        assert proc.returncode == 128 + sig and "interrupted" in err and "Traceback" not in err
     done = run_cli("moma-train", *TRAIN, "--out", out, "--resume")
     assert done.returncode == 0, done.stderr
     rows = json.loads((out / "metrics.json").read_text())

@@ -67,7 +67,7 @@ def run_cli(prog: str, main: Callable[[list[str] | None], int], argv=None) -> No
         print(f"{prog}: error: {' '.join(str(e).splitlines())}", file=sys.stderr)
         code = 2
     except KeyboardInterrupt as e:
-        how = f" by {stop.signal_name(e.signum)}" if isinstance(e, stop.Interrupted) else ""
-        print(f"{prog}: interrupted{how}{' ' + str(e) if str(e) else ''}", file=sys.stderr)
-        code = stop.exit_code(e)
+        e = stop.as_interrupted(e)
+        print(f"{prog}: interrupted by {stop.signal_name(e.signum)}{' ' + str(e) if str(e) else ''}", file=sys.stderr)
+        code = e.exit_code
     sys.exit(code)

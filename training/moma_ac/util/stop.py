@@ -35,12 +35,24 @@ def signal_name(signum: int) -> str:
         return f"signal {signum}"
 
 
+_received: list[int] = []  # the stop signals this process's handlers got, in order
+
+
+def as_interrupted(e: KeyboardInterrupt) -> Interrupted:
+    """`e` as an Interrupted naming its signal. Some code catches the Interrupted a handler raised and raises a
+    plain KeyboardInterrupt instead (Ray's ray.wait / ray.get); the signal is then the last one received."""
+    if isinstance(e, Interrupted):
+        return e
+    return Interrupted(_received[-1] if _received else signal.SIGINT, str(e))
+
+
 def exit_code(e: BaseException) -> int:
-    """128 + the signal of an Interrupted; 130 (SIGINT's) for any other KeyboardInterrupt."""
-    return e.exit_code if isinstance(e, Interrupted) else 128 + signal.SIGINT
+    """128 + the signal of an Interrupted (or of the last stop signal received); 130 (SIGINT's) otherwise."""
+    return as_interrupted(e).exit_code if isinstance(e, KeyboardInterrupt) else 128 + signal.SIGINT
 
 
 def _raise(signum, frame):
+    _received.append(signum)
     raise Interrupted(signum)
 
 
@@ -70,6 +82,7 @@ class GracefulStop:
         return Interrupted(self.signum if self.signum is not None else signal.SIGINT, message)
 
     def _handle(self, signum, frame):
+        _received.append(signum)
         if self.signum is not None:
             raise Interrupted(signum, f"{signal_name(signum)} again: stopped at once")
         self.signum = signum

@@ -247,7 +247,14 @@ def main(argv=None) -> int:
     from werkzeug.serving import make_server
     logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request (the page polls)
 
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+
+    from moma_ac.util import stop
+
+    # SIGINT / SIGTERM raise KeyboardInterrupt here (caught below: exit 0); rclpy's own handlers shut the context
+    # down under spin_once, which then raised RCLError ("the given context is not valid") now and then
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()
     node = DashboardNode(manifest, offline, args.namespace)
     try:
         server = make_server(args.bind, args.port, None, threaded=True)

@@ -50,15 +50,21 @@ def main(argv=None) -> int:
         return 2
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init()
+    from moma_ac.util import stop
+
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # rclpy's shut the context down under the waits
+    stop.install()  # SIGINT and SIGTERM alike: waiting, one line and exit 130 / 143; --hold: its normal end, exit 0
     node = rclpy.create_node("moma_pref")
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
         return Request(node, ex, args).run(w)
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as e:
+        e = stop.as_interrupted(e)
+        print(f"moma-pref: interrupted by {stop.signal_name(e.signum)}", file=sys.stderr)
+        return e.exit_code
     finally:
         node.destroy_node()
         rclpy.try_shutdown()

@@ -2,7 +2,7 @@
 
 Shuts everything down on Ctrl-C or when any process dies; the exit code says which:
 0 = the sim finished its episodes, 3 = the sim died, 10 + i = agent i died or failed its configure/activate,
-130 = interrupted.
+128 + the signal = stopped by SIGINT (130), SIGTERM (143) or SIGHUP (129), after stopping every node.
 
 The policy nodes are managed (lifecycle) nodes: the launcher configures every agent (load and verify its
 bundle), then activates every agent (start answering), and on stop shuts them down (moma_bringup.lifecycle).
@@ -23,6 +23,7 @@ import time
 
 from moma_ac.deploy import bundle as bundles
 from moma_ac.deploy.omega import validate
+from moma_ac.util import stop as stopping  # (stop() is this module's: stopping the nodes)
 from moma_ac.util.child_process import dies_with_this_process
 from moma_ac.util.errors import MomaError
 from moma_bringup import defaults
@@ -137,21 +138,20 @@ def up(args) -> int:
           f"reaches it (moma-pref, moma-announce, ros2 topic pub)", flush=True)
     # SIGTERM (kill, systemd, a container stop) and SIGHUP stop the nodes like Ctrl-C: without this the
     # interpreter dies at once and the nodes, in their own sessions, keep running
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, _interrupt)
+    stopping.install(STOP_SIGNALS)  # each raises moma_ac.util.stop.Interrupted, naming itself
     procs, forwarders = [], []
     # SIGINT to each node if this launcher dies, however it dies (the nodes run in sessions of their own, so a
     # terminal's Ctrl-C reaches the launcher only; without it a launcher killed by SIGKILL would orphan them)
     preexec = dies_with_this_process(signal.SIGINT)
-    for name, cmd in cmds:
-        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                start_new_session=True, preexec_fn=preexec)
-        forwarders.append(threading.Thread(target=forward, args=(name, proc.stdout), daemon=True))
-        forwarders[-1].start()
-        procs.append((name, proc))
-        print(f"[stack] started {name} (pid {proc.pid})", flush=True)
     driver = None
-    try:
+    try:  # a signal while they start stops those started so far, like one after
+        for name, cmd in cmds:
+            proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                    start_new_session=True, preexec_fn=preexec)
+            forwarders.append(threading.Thread(target=forward, args=(name, proc.stdout), daemon=True))
+            forwarders[-1].start()
+            procs.append((name, proc))
+            print(f"[stack] started {name} (pid {proc.pid})", flush=True)
         agents = [name for name, _ in procs if name.startswith("agent_")]
         if agents:
             driver = Driver([graph.policy_node_name(int(a.split("_")[1])) for a in agents], args.namespace)
@@ -159,11 +159,12 @@ def up(args) -> int:
             if code:
                 return code
         return wait_for_exit(procs)
-    except KeyboardInterrupt:
-        print("[stack] interrupted; stopping", flush=True)
+    except KeyboardInterrupt as e:
+        e = stopping.as_interrupted(e)
+        print(f"[stack] interrupted by {stopping.signal_name(e.signum)}; stopping", flush=True)
         for sig in STOP_SIGNALS:  # a second signal must not cut the clean stop short
             signal.signal(sig, signal.SIG_IGN)
-        return 130
+        return e.exit_code
     finally:
         # the sim first: nothing waits on it. Then the agents' shutdown transition: each finalizes and exits by
         # itself; an agent whose process is gone is not waited for (its answer can be lost as it exits)
@@ -211,10 +212,6 @@ def agent_exit_code(node_name: str) -> int:
 
 # SIGINT explicitly too: a stack started as a script's background job inherits SIGINT ignored
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
 
 
 def wait_for_exit(procs) -> int:

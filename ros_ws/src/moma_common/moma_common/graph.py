@@ -157,8 +157,10 @@ def publish_latched_each(msg_type, items, expect: int = 1, wait: float = 5.0) ->
 
     import rclpy
     from rclpy.duration import Duration
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init()
+    # the caller's signal handlers, not rclpy's (they shut the context down under the waiting loop: RCLError)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("moma_cli_publisher")
     try:
         pubs = [node.create_publisher(msg_type, topic_name, LATCHED) for topic_name, _ in items]

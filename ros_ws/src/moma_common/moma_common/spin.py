@@ -26,8 +26,61 @@ def check_parameters(node) -> None:
                            f"declared: {', '.join(sorted(node._parameters))}")
 
 
+def help_requested(args=None) -> bool:
+    """-h / --help among the node's own arguments (those before --ros-args)."""
+    argv = list(sys.argv[1:] if args is None else args[1:] if args and not str(args[0]).startswith("-") else args)
+    own = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return "-h" in own or "--help" in own
+
+
+def _value(node, module, text: bool) -> str:
+    """A parameter's default (repr) or description (text) as the source gives it: evaluated where it is a
+    module-level expression (an f-string over testbed.TASKS, say), else the source itself."""
+    import ast
+
+    try:
+        value = node.value if isinstance(node, ast.Constant) else \
+            eval(compile(ast.Expression(node), "<parameter>", "eval"), dict(vars(module)))  # noqa: S307
+    except Exception:  # refers to something only __init__ has
+        return ast.unparse(node)
+    return value if text and isinstance(value, str) else repr(value)
+
+
+def node_usage(module) -> str:
+    """A node's --help: its docstring, how ROS 2 passes it parameters, and every parameter it declares with
+    moma_common.parameters.declare (read from its source: nothing is started, no rclpy)."""
+    import ast
+    import inspect
+    import textwrap
+
+    name = getattr(getattr(module, "__spec__", None), "name", None) or module.__name__
+    params = []
+    for call in ast.walk(ast.parse(inspect.getsource(module))):
+        if not isinstance(call, ast.Call) or getattr(call.func, "id", None) not in ("p", "declare"):
+            continue
+        a = call.args[1:] if call.func.id == "declare" else call.args
+        if len(a) >= 3 and isinstance(a[0], ast.Constant) and isinstance(a[0].value, str):
+            params.append((a[0].value, _value(a[1], module, False), _value(a[2], module, True)))
+    lines = [f"usage: python -m {name} [-h] [--ros-args [-p NAME:=VALUE]... [--params-file YAML] "
+             "[-r __node:=NAME] [-r __ns:=NAMESPACE]]", "", (module.__doc__ or "").strip(), "",
+             "parameters (-p NAME:=VALUE; `ros2 param describe` shows them on the running node):"]
+    for pname, default, desc in params:
+        lines += textwrap.wrap(f"{pname} (default {default}): {desc}", width=110, initial_indent="  ",
+                               subsequent_indent="      ")
+    return "\n".join(lines)
+
+
+def exit_on_help(module, args=None) -> None:
+    """--help: print the node's usage and exit 0, before anything starts."""
+    if help_requested(args):
+        print(node_usage(module))
+        raise SystemExit(0)
+
+
 def run_node(node_factory, args=None) -> int:
     from rclpy.experimental import EventsExecutor  # lean executor: several times the default's message rate
+
+    exit_on_help(sys.modules[node_factory.__module__], args)
 
     # Ctrl-C / SIGTERM only set a flag that the loop below checks between callbacks. rclpy's own handlers shut
     # the context down at once, from wherever the signal lands: a callback then publishing on the dead context

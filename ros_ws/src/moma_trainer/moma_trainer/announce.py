@@ -1,7 +1,8 @@
 """announce_bundle BUNDLE: verify a bundle and announce it on policy_bundle (running agents hot-swap).
 
 --weights sends each agent its own weights instead, over the graph (agent_<i>/policy_weights): for policy
-nodes on hosts that do not share this filesystem."""
+nodes on hosts that do not share this filesystem. Exit codes: 0 = every subscriber acknowledged; 1 = too few
+subscribers or acknowledgements; 2 = a bad bundle; 130 / 143 = stopped by SIGINT / SIGTERM."""
 from __future__ import annotations
 
 import argparse
@@ -11,6 +12,7 @@ from pathlib import Path
 from std_msgs.msg import String
 
 from moma_ac.deploy import bundle as bundles
+from moma_ac.util import stop
 from moma_ac.util.errors import MomaError
 from moma_common import graph
 
@@ -33,8 +35,16 @@ def main(argv=None) -> int:
         print(f"moma-announce: error: {e}", file=sys.stderr)
         return 2
     path = Path(args.bundle).resolve()
-    if args.weights:
-        return send_weights(args, path)
+    stop.install()  # SIGINT and SIGTERM alike: one line, exit 130 / 143 (nothing announced is half sent)
+    try:
+        return send_weights(args, path) if args.weights else announce(args, path)
+    except KeyboardInterrupt as e:
+        e = stop.as_interrupted(e)
+        print(f"moma-announce: interrupted by {stop.signal_name(e.signum)}", file=sys.stderr)
+        return e.exit_code
+
+
+def announce(args, path: Path) -> int:
     topic = graph.bundle_topic(args.namespace)
     count, acked = graph.publish_latched(String, topic, String(data=str(path)), args.expect, args.wait)
     if count < args.expect:

@@ -1,5 +1,8 @@
 """trainer_node: runs a moma_ac training job, exports a bundle at each evaluation (or at the end) and
-announces it on policy_bundle so running policy nodes hot-swap to it."""
+announces it on policy_bundle so running policy nodes hot-swap to it.
+
+Exit codes: 0 = trained to the end; 1 = training failed; 2 = bad configuration (one line); 130 / 143 = stopped by
+SIGINT / SIGTERM, after finishing the episode and writing the checkpoint (`-p resume:=true` continues it)."""
 from __future__ import annotations
 
 import functools
@@ -13,17 +16,19 @@ import rclpy
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import String
 
 from moma_ac.deploy import bundle as bundles
 from moma_ac import METRIC_NAMES as NAMES, RunConfig, Trainer, make_config, summary_line
-from moma_ac.util.errors import MomaError
+from moma_ac.util import stop
+from moma_ac.util.errors import MomaError, one_line_warnings
 from moma_common import graph, weights
 from moma_interfaces.msg import PolicyWeights
 from moma_common.diagnostics import Counters, diagnostic_array
 from moma_common.parameters import declare
-from moma_common.spin import StartupError, check_parameters
+from moma_common.spin import StartupError, check_parameters, exit_on_help
 
 
 class TrainerNode(Node):
@@ -101,8 +106,15 @@ class TrainerNode(Node):
 
 def main(args=None) -> int:
     """Training runs in the main thread: this node only publishes (DDS serves late joiners of the
-    latched policy_bundle by itself), so it needs no executor."""
-    rclpy.init(args=args)
+    latched policy_bundle by itself), so it needs no executor.
+
+    SIGINT and SIGTERM alike: the episode ends, the checkpoint is written (moma_ac's GracefulStop, while
+    training), then the node exits 130 / 143 (128 + the signal). rclpy's own handlers stay off: they shut the
+    context down at once, and the training went on publishing into it (RCLError: publisher's context is invalid)."""
+    exit_on_help(sys.modules[__name__], args)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop.install()  # until training starts, and after it: a signal raises Interrupted at once
+    one_line_warnings("trainer")  # a resume's notes (moma_ac.core.checkpoint), one line each
     node = None
     try:
         node = TrainerNode()
@@ -125,8 +137,10 @@ def main(args=None) -> int:
     except MomaError as e:
         print(f"[ERROR] training failed: {e}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as e:
+        e = stop.as_interrupted(e)
+        print(f"[INFO] interrupted by {stop.signal_name(e.signum)}{' ' + str(e) if str(e) else ''}", file=sys.stderr)
+        return e.exit_code
     finally:
         if node is not None:
             node.stopped.set()
