@@ -79,8 +79,10 @@ def killed(tmp_path, point, n):
 
 
 def layout(out):
-    """What a kill left: is checkpoint/ there, is the previous one aside, how many temp directories."""
-    return ((out / "checkpoint").is_dir(), (out / ".checkpoint.old").is_dir(), len(list(out.glob(".checkpoint.*.tmp"))))
+    """What a kill left: is checkpoint/ there, is the previous one aside (`.checkpoint[.<random>].old`, not
+    empty), how many temp directories."""
+    aside = any(p.is_dir() and any(p.iterdir()) for p in out.glob(".checkpoint*.old"))
+    return (out / "checkpoint").is_dir(), aside, len(list(out.glob(".checkpoint.*.tmp")))
 
 
 # (fault point, which checkpoint's write, what it leaves, the checkpoint the resume continues from, its warning)
