@@ -123,6 +123,61 @@ def test_export_into_a_new_directory_inside_the_run_keeps_the_run(tmp_path, run)
         assert (run / "bundle" / "manifest.json").is_file()
 
 
+@pytest.mark.parametrize("name", ["checkpoint", ".checkpoint.old", ".checkpoint.abc.tmp", "config.json",
+                                  "metrics.csv/x", "progress.json", "done.json", ".run.lock", "tb"])
+def test_export_refuses_the_names_a_killed_run_uses_and_keeps_its_aside_checkpoint(tmp_path, run, name):
+    """Before: with checkpoint/ left aside by a kill (.checkpoint.old), `--out RUN/checkpoint` was a new path
+    inside the run and replace_dir deleted RUN/.checkpoint.old, the only checkpoint: the run could not resume."""
+    (run / "checkpoint").rename(run / ".checkpoint.old")
+    cfg = json.loads((run / "config.json").read_text())
+    cfg["run"]["tensorboard"] = str(run / "tb")
+    (run / "config.json").write_text(json.dumps(cfg))
+    before = tree(tmp_path)
+    for force in ([], ["--force"]):
+        proc = run_cli("moma-export", run, "--out", run / name, *force)
+        assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+        assert_one_line_error(proc, "is something the run")
+        assert tree(tmp_path) == before, (name, force)
+
+
+def test_export_never_touches_an_existing_dot_old_beside_its_out(tmp_path, run):
+    """Before: replace_dir deleted `.NAME.old` beside `--out NAME` unconditionally: a user's directory, or the
+    very run being exported (`moma-export X/.b.old --out X/b`)."""
+    (tmp_path / ".mybundle.old").mkdir()
+    (tmp_path / ".mybundle.old" / "notes.txt").write_text("precious\n")
+    for force in ([], ["--force"]):
+        assert run_cli("moma-export", run, "--out", tmp_path / "mybundle", *force).returncode == 0
+        assert (tmp_path / ".mybundle.old" / "notes.txt").read_text() == "precious\n"
+    aside = tmp_path / "x" / ".b.old"
+    shutil.copytree(run, aside)
+    before = tree(aside)
+    for force in ([], ["--force"]):
+        proc = run_cli("moma-export", aside, "--out", tmp_path / "x" / "b", *force)
+        assert proc.returncode == 0, proc.stderr
+        assert tree(aside) == before
+    assert sorted(p.name for p in (tmp_path / "x").iterdir()) == [".b.old", "b"]  # no aside copy left either
+
+
+@pytest.mark.parametrize("extra", ["a run", "a file", "a link"])
+def test_force_refuses_a_bundle_holding_what_no_export_writes(tmp_path, run, extra):
+    """Before: `--force` over a bundle deleted a run (or any file) put inside it."""
+    out = tmp_path / "B"
+    assert run_cli("moma-export", run, "--out", out, "--onnx").returncode == 0
+    if extra == "a run":
+        shutil.copytree(run, out / "myrun")
+    elif extra == "a file":
+        (out / "thesis.tex").write_text("mine\n")
+    else:
+        (tmp_path / "precious").mkdir()
+        (tmp_path / "precious" / "a.txt").write_text("keep\n")
+        (out / "link").symlink_to(tmp_path / "precious")
+    before = tree(tmp_path)
+    proc = run_cli("moma-export", run, "--out", out, "--force")
+    assert proc.returncode == 2 and proc.stdout == "", proc.stderr
+    assert_one_line_error(proc, {"a run": "myrun/", "a file": "thesis.tex", "a link": "link"}[extra])
+    assert tree(tmp_path) == before
+
+
 @pytest.fixture
 def shipped(tmp_path):
     """A copy of the shipped Hopper-3x1 bundle (its files as shipped: metrics.json, front.png, TRAINING.md, ...)."""

@@ -231,3 +231,39 @@ def test_shipped_bundle_paths_agree_to_float32_round_off(tmp_path):
         worst = max(worst, gap)
         assert gap < 1e-4, (i, gap)
     print(f"shipped Hopper-3x1: max disagreement between the paths {worst:.2e}")
+
+
+@pytest.mark.parametrize("value", [3.5e38, -1e300])
+def test_an_observation_float32_cannot_hold_is_refused_alike_on_every_path(bundles, value):
+    """Before: 3.5e38 (finite in float64, inf in float32) in a field HalfCheetah does not clip passed the finiteness
+    check and every path acted NaN. Now the same MomaError from the Python call, OnnxAgent and the node's decoder."""
+    path = bundles["HalfCheetah-2x3"]
+    agent = bundle.load_agent(path, 0)
+    onnx = OnnxAgent(path / "agent_0.onnx")
+    assert not np.isfinite(agent.spec.clip[-1][1])  # unclipped: nothing brings it back into range
+    obs = np.zeros((1, agent.spec.obs_dim))
+    obs[0, -1] = value
+    omega = np.full(agent.omega_dim, 1 / agent.omega_dim, dtype=np.float32)
+    results = {"python": outcome(lambda: agent(obs, omega)), "python, one": outcome(lambda: agent(obs[0], omega)),
+               "onnxruntime": outcome(lambda: onnx(obs, omega))}
+    for backend in ("numpy", "onnxruntime"):
+        node = InProcessNode(path, 0, backend)
+        try:
+            results[f"node ({backend})"] = outcome(lambda: node.node.act(node.message(obs[0])))
+        finally:
+            node.close()
+    message = results["python"][1]
+    assert all(r == ("MomaError", message) for r in results.values()), results
+    assert "float32" in message, message
+
+
+def test_a_non_numeric_observation_is_refused_alike(bundles):
+    """Before: a string-dtype observation raised TypeError from np.isfinite in the Python call and OnnxAgent."""
+    path = bundles["HalfCheetah-2x3"]
+    agent = bundle.load_agent(path, 0)
+    onnx = OnnxAgent(path / "agent_0.onnx")
+    omega = np.full(agent.omega_dim, 1 / agent.omega_dim, dtype=np.float32)
+    for obs in (np.full((1, agent.spec.obs_dim), "1.0"), np.array([[object()] * agent.spec.obs_dim])):
+        results = [outcome(lambda: agent(obs, omega)), outcome(lambda: agent(obs[0], omega)),
+                   outcome(lambda: onnx(obs, omega))]
+        assert all(r[0] == "MomaError" and r[1] == results[0][1] and "not numbers" in r[1] for r in results), results

@@ -25,7 +25,7 @@ from safetensors.torch import load_file, save as dump_safetensors
 
 from moma_ac.core.buffer import ReplayBuffer
 from moma_ac.util.errors import MomaError, MomaWarning
-from moma_ac.util.io import (aside_dir, atomic_write_json, file_sha256, fsync_dir, new_temp_dir, replace_dir,
+from moma_ac.util.io import (aside_dirs, atomic_write_json, file_sha256, fsync_dir, new_temp_dir, replace_dir,
                              write_error)
 
 MODEL, BUFFER, STATE = "model.safetensors", "buffer.npz", "state.json"
@@ -217,15 +217,18 @@ def recover(run_dir: Path, algo, buffer, torch_generator: torch.Generator, name:
     """Load the run's checkpoint from wherever a kill during `write` left it; None when the run has none.
 
     `checkpoint/` when it is there (Damaged when it is damaged); else the previous one, left aside as
-    `.checkpoint.old` by a kill between its two renames; else a temp directory written in full (with checksums)
+    `.checkpoint.<random>.old` (`.checkpoint.old` by a previous version) by a kill between its two renames; else a temp directory written in full (with checksums)
     but not yet moved into place (a kill during the first checkpoint's renames). A checkpoint found aside is
     moved back into place, and a MomaWarning says so."""
-    final, old = run_dir / name, aside_dir(run_dir / name)
+    final = run_dir / name
+    asides = aside_dirs(final)
     if final.exists():
         state = load(final, algo, buffer, torch_generator)
-        shutil.rmtree(old, ignore_errors=True)  # a kill while replace_dir deleted it: `final` is the newer one
+        for old in asides:  # a kill while replace_dir deleted it: `final` is the newer one
+            shutil.rmtree(old, ignore_errors=True)
         return state
-    candidates = [(old, True, "the previous checkpoint, left aside by a kill while it was being replaced")]
+    candidates = [(old, True, "the previous checkpoint, left aside by a kill while it was being replaced")
+                  for old in asides if any(old.iterdir())]
     temps = sorted(run_dir.glob(f".{name}.*.tmp"), key=lambda p: p.stat().st_mtime, reverse=True)
     candidates += [(t, False, "a checkpoint written in full before a kill stopped its move into place")
                    for t in temps if (t / STATE).is_file()]
@@ -238,6 +241,12 @@ def recover(run_dir: Path, algo, buffer, torch_generator: torch.Generator, name:
             fsync_dir(run_dir)
         except OSError as e:
             raise write_error(final, e) from None
+        for other in asides:  # an empty one a kill left before its rename
+            if other != path:
+                try:
+                    other.rmdir()
+                except OSError:
+                    pass
         warnings.warn(f"{str(run_dir)!r} had no {name}/: resumed from {what} (step {state['step']}), now {name}/ "
                       "again", MomaWarning, stacklevel=2)
         return state
@@ -247,8 +256,8 @@ def recover(run_dir: Path, algo, buffer, torch_generator: torch.Generator, name:
 def load_weights(path: Path, algo) -> dict:
     """The networks (no optimiser or buffer) and the run state, for export/eval of a run (checked like `load`:
     its checksums where it has them, finite values). A run whose checkpoint a kill left aside is read there."""
-    if not (path / MODEL).is_file() and (aside_dir(path) / MODEL).is_file():
-        path = aside_dir(path)
+    if not (path / MODEL).is_file():
+        path = next((old for old in aside_dirs(path) if (old / MODEL).is_file()), path)
     if not (path / MODEL).is_file():
         raise MomaError(f"no checkpoint in {str(path.parent)!r} (expected {path.name}/{MODEL})")
     state = read_state(path)

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from moma_ac.util.errors import MomaError
-from moma_ac.util.io import atomic_write_json
+from moma_ac.util.io import aside_dirs, atomic_write_json
 
 
 RUN_MARKERS = ("config.json", "checkpoint", "metrics.csv")  # what makes a directory a training run's
@@ -15,6 +15,25 @@ RUN_MARKERS = ("config.json", "checkpoint", "metrics.csv")  # what makes a direc
 def is_run_dir(path: Path) -> bool:
     """A training run's directory (moma-train --out): it holds config.json, checkpoint/ or metrics.csv."""
     return Path(path).is_dir() and any((Path(path) / m).exists() for m in RUN_MARKERS)
+
+
+RUN_OWNED = ("checkpoint", "config.json", "metrics.csv", "metrics.json", "progress.json", "done.json", "wandb",
+             "overestimation.json")  # the names a run's own machinery writes (besides hidden ones, metrics.*)
+
+
+def run_owned_names(run: Path) -> set[str]:
+    """RUN_OWNED, and the first name of its --tensorboard directory when that lies inside the run."""
+    names = set(RUN_OWNED)
+    try:
+        tb = json.loads((run / "config.json").read_text())["run"].get("tensorboard") or ""
+        if tb:
+            tb_path = (run / tb).resolve() if not Path(tb).is_absolute() else Path(tb).resolve()
+            for base in {run, run.resolve()}:
+                if tb_path.is_relative_to(base) and tb_path != base:
+                    names.add(tb_path.relative_to(base).parts[0])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    return names
 
 
 def export_target(run_dir: Path, out: Path, force: bool = False) -> Path:
@@ -34,8 +53,16 @@ def export_target(run_dir: Path, out: Path, force: bool = False) -> Path:
     if is_run_dir(target):
         raise MomaError(f"--out {str(out)!r} is a training run's directory (it holds "
                         f"{', '.join(m for m in RUN_MARKERS if (target / m).exists())}); choose a new directory")
-    if target.is_relative_to(run) and target.exists() and not bundle.is_bundle(target):
-        raise MomaError(f"--out {str(out)!r} is something the run {str(run_dir)!r} holds; choose a new directory")
+    if target.is_relative_to(run):
+        first = target.relative_to(run).parts[0]
+        if first in run_owned_names(run) or first.startswith((".", "metrics.")):
+            raise MomaError(f"--out {str(out)!r} is something the run {str(run_dir)!r} holds or writes ({first}: its "
+                            "checkpoint, records, lock or their copies); choose a new directory (e.g. RUN/bundle)")
+        if target.exists() and not bundle.is_bundle(target):
+            raise MomaError(f"--out {str(out)!r} is something the run {str(run_dir)!r} holds; choose a new directory")
+        if held := [p.name for p in aside_dirs(target)]:
+            raise MomaError(f"--out {str(out)!r}: the run {str(run_dir)!r} holds {', '.join(held)} beside it; "
+                            "choose a new directory")
     if (problem := bundle.replaceable(target)) is not None:
         raise MomaError(f"--out {problem}: moma-export replaces only a previous bundle; choose a new directory")
     if target.is_dir() and any(target.iterdir()) and not force:

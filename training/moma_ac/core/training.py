@@ -22,7 +22,7 @@ from moma_ac.core.algos import check_algo, config_from_record, make_algo, make_c
 from moma_ac.core.buffer import ReplayBuffer
 from moma_ac.util.errors import MomaError
 from moma_ac.core.evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
-from moma_ac.util.io import atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
+from moma_ac.util.io import aside_dirs, atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from moma_ac.deploy.omega import sample_simplex
 from moma_ac.util.run_lock import RunLock
 from moma_ac.util.stop import GracefulStop
@@ -140,7 +140,7 @@ class Trainer:
     def _setup(self, run: RunConfig, algo_config, resume: bool) -> None:
         if run.threads:
             torch.set_num_threads(run.threads)
-        held = [p.name + ("/" if p.is_dir() else "") for p in (self.ckpt_dir, self.dir / ".checkpoint.old",
+        held = [p.name + ("/" if p.is_dir() else "") for p in (self.ckpt_dir, *aside_dirs(self.ckpt_dir),
                                                                 *(self.dir / r for r in RECORDS)) if p.exists()]
         if held and not resume:
             raise MomaError(f"{run.out!r} already holds a run ({', '.join(held)}); pass --resume to continue it or "

@@ -22,7 +22,7 @@ from safetensors.numpy import load as st_load
 from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json, new_temp_dir, replace_dir
 from moma_ac.deploy.omega import validate as validate_omega
-from moma_ac.deploy.taskspec import NONFINITE_OBSERVATION, AgentSpec, TaskSpec, clip_bounds, clip_observation
+from moma_ac.deploy.taskspec import AgentSpec, TaskSpec, check_observation, clip_bounds, clip_observation
 
 FORMAT = "moma-policy-bundle"
 FORMAT_VERSION = 1
@@ -64,7 +64,31 @@ def replaceable(out: str | Path) -> str | None:
         return f"{str(out)!r} is a file, not a bundle directory"
     if out.is_dir() and any(out.iterdir()) and not is_bundle(out):
         return f"{str(out)!r} holds files and is not a bundle (no {FORMAT} {MANIFEST})"
+    if out.is_dir() and (extra := foreign_entries(out)):
+        shown = ", ".join(extra[:5]) + (f" (+{len(extra) - 5} more)" if len(extra) > 5 else "")
+        return f"{str(out)!r} holds what no bundle writer writes ({shown}: move them out first)"
     return None
+
+
+# what the bundle writers write into a bundle: export (manifest, weights), the ONNX export, moma-export/moma-eval's
+# evaluation (metrics.json, front.png, per_omega.png, TRAINING.md), moma-distill (distillation.json), and the
+# `.<name>.<random>.tmp` file an atomic write leaves when killed
+BUNDLE_FILES = ("manifest.json", "agent_*.safetensors", "agent_*.onnx", "metrics.json", "front.png", "per_omega.png",
+                "TRAINING.md", "distillation.json", ".*.tmp")
+
+
+def foreign_entries(bundle: str | Path) -> list[str]:
+    """The entries of a bundle directory that no bundle writer writes (directories, links, other files): replacing
+    the bundle would delete them."""
+    import fnmatch
+
+    extra = []
+    for p in sorted(Path(bundle).iterdir()):
+        if p.is_symlink() or not p.is_file():
+            extra.append(p.name + ("/" if p.is_dir() and not p.is_symlink() else ""))
+        elif not any(fnmatch.fnmatchcase(p.name, pat) for pat in BUNDLE_FILES):
+            extra.append(p.name)
+    return extra
 
 
 def export(actor, spec: TaskSpec, out: str | Path, *, algorithm: str, steps: int, seed: int,
@@ -249,9 +273,7 @@ class AgentPolicy:
         if obs.ndim not in (1, 2) or obs.shape[-1] not in (self.spec.obs_dim, self.input_obs_dim):
             raise MomaError(f"agent {self.index} observation has shape {list(obs.shape)}, expected [{self.spec.obs_dim}] "
                             f"or [B, {self.spec.obs_dim}] (or padded to {self.input_obs_dim})")
-        obs = np.atleast_2d(obs)[:, : self.spec.obs_dim]
-        if not np.isfinite(obs).all():
-            raise MomaError(NONFINITE_OBSERVATION)
+        obs = check_observation(np.atleast_2d(obs)[:, : self.spec.obs_dim])  # the padding is ignored
         w = np.atleast_2d(validate_omega(omega, self.omega_dim))
         if w.shape[0] != obs.shape[0]:
             if w.shape[0] != 1:

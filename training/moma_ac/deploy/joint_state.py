@@ -12,7 +12,7 @@ from array import array
 import numpy as np
 
 from moma_ac.util.errors import MomaError
-from moma_ac.deploy.taskspec import NONFINITE_OBSERVATION, AgentSpec, clip_bounds, clip_observation
+from moma_ac.deploy.taskspec import AgentSpec, check_observation, clip_bounds, clip_observation
 
 
 def observation_fields(spec: AgentSpec, joint_qpos: dict[str, float], joint_qvel: dict[str, float]):
@@ -72,9 +72,7 @@ class ObservationDecoder:
             raise MomaError(f"observation has {n} names but {len(position)} positions and {len(velocity)} velocities")
         rows, is_vel = self._index(names)
         pos, vel = as_float64(position), as_float64(velocity)
-        values = np.where(is_vel, vel[rows], pos[rows])
-        if not np.isfinite(values).all():
-            raise MomaError(NONFINITE_OBSERVATION)
+        values = check_observation(np.where(is_vel, vel[rows], pos[rows]))
         out = np.zeros(self.input_dim, dtype=np.float32)
         out[: len(values)] = clip_observation(values, self._bounds)
         return out

@@ -8,7 +8,7 @@ import numpy as np
 
 from moma_ac.deploy.bundle import sha256 as sha256_of
 from moma_ac.deploy.omega import validate as validate_omega
-from moma_ac.deploy.taskspec import NONFINITE_OBSERVATION
+from moma_ac.deploy.taskspec import check_observation
 from moma_ac.util.errors import MomaError
 
 INPUTS, OUTPUT = ("obs", "omega"), "action"
@@ -43,11 +43,9 @@ class OnnxAgent:
     def __call__(self, obs: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """obs [B, obs_dim], omega [B, d] (or [d]: every row) -> action [B, act_dim] float32; MomaError for an
         invalid omega or observation, before onnxruntime runs."""
-        obs = np.asarray(obs)
+        obs = check_observation(obs)
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise MomaError(f"observation has shape {list(obs.shape)}, expected [B, {self.obs_dim}]")
-        if not np.isfinite(obs).all():
-            raise MomaError(NONFINITE_OBSERVATION)
         w = np.atleast_2d(validate_omega(omega, self.omega_dim))
         if w.shape[0] != obs.shape[0]:
             if w.shape[0] != 1:

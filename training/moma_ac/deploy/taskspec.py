@@ -57,6 +57,23 @@ class TaskSpec:
 
 
 NONFINITE_OBSERVATION = "observation has NaN/inf in an observed field"
+OVERFLOW_OBSERVATION = "observation has a value beyond float32's range (inf to the network) in an observed field"
+NONNUMERIC_OBSERVATION = "observation values are not numbers"
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def check_observation(values) -> np.ndarray:
+    """`values` as an array, or the MomaError every path raises (AgentPolicy.inputs, OnnxAgent, the policy node's
+    ObservationDecoder): not numbers, NaN/inf, or a magnitude float32 cannot hold (finite in float64, inf once cast
+    for the network: NaN actions). Refused before the clip, so every path refuses the same observations."""
+    from moma_ac.util.errors import MomaError
+
+    arr = np.asarray(values)
+    if arr.dtype.kind not in "iuf":
+        raise MomaError(NONNUMERIC_OBSERVATION)
+    if not np.less_equal(np.abs(arr), FLOAT32_MAX).all():  # False for NaN too: one pass in the common case
+        raise MomaError(NONFINITE_OBSERVATION if not np.isfinite(arr).all() else OVERFLOW_OBSERVATION)
+    return arr
 
 
 def clip_bounds(spec: AgentSpec) -> tuple[np.ndarray, np.ndarray]:

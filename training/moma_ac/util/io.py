@@ -3,6 +3,7 @@ write (a full disk: ENOSPC) is a MomaError naming the path and the errno, never 
 from __future__ import annotations
 
 import errno as errnos
+import glob
 import hashlib
 import json
 import os
@@ -102,27 +103,43 @@ def new_temp_dir(final: Path) -> Path:
 
 
 def aside_dir(final: Path) -> Path:
-    """Where replace_dir keeps the previous `final` while it moves the new one in: `.<name>.old`."""
+    """The fixed `.<name>.old` where versions before kept the previous `final` during replace_dir (read back by
+    checkpoint recovery only; replace_dir never writes nor deletes it)."""
     return final.with_name(f".{final.name}.old")
 
 
+def aside_dirs(final: Path) -> list[Path]:
+    """The copies of `final` moved aside by a replace_dir a kill stopped: its own `.<name>.<random>.old`
+    (newest first), then a previous version's `.<name>.old`."""
+    mine = sorted((p for p in final.parent.glob(f".{glob.escape(final.name)}.*.old") if p.is_dir() and not p.is_symlink()),
+                  key=lambda p: p.stat().st_mtime, reverse=True)
+    legacy = aside_dir(final)
+    return mine + ([legacy] if legacy.is_dir() and not legacy.is_symlink() else [])
+
+
 def replace_dir(tmp: Path, final: Path, on_step: Callable[[str], None] | None = None) -> None:
-    """Move a fully written temp directory into place. The old one is moved aside first (aside_dir), then
-    deleted, so at every moment one complete copy is in place or aside: a reader that finds no `final` finds
-    the previous one aside (moma_ac.core.checkpoint.recover). on_step(name) after each step: "final->old",
-    "tmp->final", "old removed" (fault-injection tests kill the process there)."""
+    """Move a fully written temp directory into place. The old one is moved aside first, to a fresh
+    `.<name>.<random>.old` made in this call (never an existing directory), then deleted, so at every moment one
+    complete copy is in place or aside: a reader that finds no `final` finds the previous one aside
+    (aside_dirs, moma_ac.core.checkpoint.recover). It deletes only that aside copy. on_step(name) after each
+    step: "final->old", "tmp->final", "old removed" (fault-injection tests kill the process there)."""
     step = on_step or (lambda name: None)
-    old = aside_dir(final)
+    old = None
     try:
         if final.exists():
-            if old.exists():  # the previous replace was stopped while deleting it: `final` is the newer copy
-                shutil.rmtree(old)
-            os.replace(final, old)
+            old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".old"))
+            os.replace(final, old)  # onto the empty directory just made: nothing else is ever replaced
             step("final->old")
         os.replace(tmp, final)
         fsync_dir(final.parent)
         step("tmp->final")
     except OSError as e:
+        if old is not None:  # put the previous copy back (or drop the empty directory made for it)
+            try:
+                os.replace(old, final) if not final.exists() else old.rmdir()
+            except OSError:
+                pass
         raise write_error(final, e) from None
-    shutil.rmtree(old, ignore_errors=True)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
     step("old removed")
