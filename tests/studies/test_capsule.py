@@ -49,9 +49,14 @@ def test_a_run_resumed_from_its_capsule_after_losing_its_directory_ends_like_the
     resumed.train()
     assert_ended_alike(whole, resumed, runs / "hop" / "metrics.json")
 
-    # unpacking again keeps the run that is there; packing after it finished removes its capsule
+    # unpacking again keeps the run that is there, also where a kill left its checkpoint aside (it may be newer
+    # than the capsule: the resume moves it back); packing after it finished removes its capsule
     assert capsule_main(["unpack", str(caps), str(runs)]) == 0
     assert "kept hop" in capsys.readouterr().out
+    (runs / "hop" / "checkpoint").rename(runs / "hop" / ".checkpoint.old")
+    assert capsule_main(["unpack", str(caps), str(runs)]) == 0
+    assert "kept hop" in capsys.readouterr().out and not (runs / "hop" / "checkpoint").exists()
+    (runs / "hop" / ".checkpoint.old").rename(runs / "hop" / "checkpoint")
     assert capsule_main(["pack", str(runs), str(caps)]) == 0
     assert "removed the capsule of hop" in capsys.readouterr().out and capsule.capsules_under(caps) == []
 
@@ -103,7 +108,7 @@ def test_pack_refuses_a_checkpoint_without_reset_seeds_with_one_line_and_exit_2(
     interrupted_run(tmp_path / "runs" / "old", monkeypatch)
     state_path = tmp_path / "runs" / "old" / "checkpoint" / "state.json"
     state = json.loads(state_path.read_text())
-    del state["reset_seeds"], state["sha256"]  # a checkpoint written before seeds (and checksums) were recorded
+    del state["reset_seeds"], state["sha256"], state["format_version"]  # written before seeds (and checksums)
     state_path.write_text(json.dumps(state))
     with pytest.raises(MomaError, match="does not record every episode's reset seed"):
         capsule.pack(tmp_path / "runs" / "old", tmp_path / "cap")
@@ -214,7 +219,7 @@ def test_a_capsule_packed_before_checksums_unpacks_with_one_warning_and_a_damage
     assert not (tmp_path / "elsewhere" / "hop" / "checkpoint").exists() and good.is_file()
 
     state = json.loads((caps / "hop" / "state.json").read_text())
-    del state["sha256"]  # as packed by the version before
+    del state["sha256"], state["format_version"]  # as packed by the version before
     (caps / "hop" / "state.json").write_text(json.dumps(state))
     shutil.rmtree(runs)
     with warnings.catch_warnings(record=True) as caught:

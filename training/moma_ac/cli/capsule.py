@@ -47,7 +47,7 @@ def main(argv=None) -> int:
         for cap in caps:
             rel = cap.relative_to(args.capsules)
             label = cap.name if rel == Path(".") else rel
-            if (args.runs / rel / "checkpoint").exists():
+            if capsule.has_checkpoint(args.runs / rel):
                 print(f"kept {label}: {args.runs / rel} already has a checkpoint")
                 continue
             try:

@@ -155,7 +155,7 @@ def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True, allow_inexac
     allow_inexact: where the replay differs (another machine's MuJoCo), resume on the replayed transitions, valid
     off-policy data of the same actions, and record it in the run state (`inexact_resumes`). Returns the
     differing fields ([] when bit for bit)."""
-    if (run_dir / "checkpoint").exists():
+    if has_checkpoint(run_dir):
         raise MomaError(f"{str(run_dir)!r} already has a checkpoint; unpack refuses to replace it")
     try:
         fields, differing = rebuild(capsule_dir, progress=progress), []
@@ -175,13 +175,20 @@ def unpack(capsule_dir: Path, run_dir: Path, progress: bool = True, allow_inexac
         state.setdefault("inexact_resumes", []).append({"step": m["step"], "fields": differing})
     run_dir.mkdir(parents=True, exist_ok=True)
     with RunLock(run_dir):  # a trainer that started this run meanwhile keeps it
-        if (run_dir / "checkpoint").exists():
+        if has_checkpoint(run_dir):
             raise MomaError(f"{str(run_dir)!r} already has a checkpoint; unpack refuses to replace it")
         if not (run_dir / "config.json").exists():
             shutil.copyfile(capsule_dir / "config.json", run_dir / "config.json")
         meta = np.array([m["size"], m["size"] % m["capacity"]], dtype=np.int64)
         checkpoint.write(run_dir / "checkpoint", model, {**fields, "meta": meta}, state)  # with fresh checksums
     return differing
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    """checkpoint/, or a copy of it a kill left aside (`.checkpoint[.<random>].old`, which the resume moves back
+    into place, and which may be newer than a capsule)."""
+    return (run_dir / "checkpoint").exists() or any(p.is_dir() and any(p.iterdir())
+                                                    for p in run_dir.glob(".checkpoint*.old"))
 
 
 def capsules_under(root: Path) -> list[Path]:
