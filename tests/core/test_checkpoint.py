@@ -175,7 +175,7 @@ def model_with(path, key_part, value):
 
 def strip_checksums(ckpt):
     state = json.loads((ckpt / "state.json").read_text())
-    state.pop("sha256", None)
+    state.pop("sha256", None), state.pop("format_version", None)  # neither was written by the version before
     (ckpt / "state.json").write_text(json.dumps(state))
 
 
@@ -250,15 +250,39 @@ def test_a_checkpoint_of_the_version_before_resumes_with_one_warning_and_ends_al
     assert proc.returncode == 0 and len(lines) == 1 and "warning: " in lines[0] and "no checksums" in lines[0], lines
 
 
-def test_a_checkpoint_the_version_before_rewrote_keeps_a_stale_map_and_resumes_as_legacy(tmp_path, whole, base):
-    """That version keeps every state.json key it does not know, so a checkpoint it writes after resuming one of
-    this version's carries that one's map: tagged with another step, it is read as a checkpoint without checksums."""
+def edited_state(ckpt, edit):
+    state = json.loads((ckpt / "state.json").read_text())
+    edit(state)
+    (ckpt / "state.json").write_text(json.dumps(state))
+
+
+STATE_FORGERIES = {  # name: (the edit of state.json, the refusal's words)
+    "step edited (600 -> 700)": (lambda s: s.update(step=s["step"] + 100), "but its sha256 map step"),
+    "key sha256 renamed": (lambda s: s.update(sha257=s.pop("sha256")), "sha256 map under 'sha257'"),
+    "map removed, format_version kept": (lambda s: s.pop("sha256"), "has no sha256 map"),
+    "map and format_version renamed": (lambda s: s.update(sha257=s.pop("sha256"), format_versioN=s.pop("format_version", 2)),
+                                       "sha256 map under 'sha257'"),
+    # the version before keeps keys it does not know: resuming a checkpoint of this version, it writes the stale map
+    "a stale map of an earlier step": (lambda s: s["sha256"].update(step=s["sha256"]["step"] - 100), "delete its 'sha256'"),
+}
+
+
+@pytest.mark.parametrize("case", list(STATE_FORGERIES))
+def test_a_state_json_whose_map_disagrees_or_is_gone_is_refused_by_resume_export_and_eval(tmp_path, base, case):
+    """Before: a map whose step differed read as a legacy checkpoint, so flipping state.json's step resumed with the
+    "no checksums" warning at the wrong step and moma-export wrote a bundle claiming it; renaming the key disabled
+    the checks. Now one line, exit 2, from moma-train --resume, moma-export and moma-eval."""
+    edit, words = STATE_FORGERIES[case]
     out = copy_of(base, tmp_path)
-    state = json.loads((out / "checkpoint" / "state.json").read_text())
-    state["sha256"] = {**state["sha256"], "step": whole[1][0]}  # the map of an earlier checkpoint of the run
-    (out / "checkpoint" / "state.json").write_text(json.dumps(state))
-    run, said = resumed(out)
-    assert len(said) == 1 and "has no checksums" in said[0] and run.state["step"] == state["step"]
+    edited_state(out / "checkpoint", edit)
+    with pytest.raises(checkpoint.Damaged, match=re.escape(words)):
+        trainer(out, resume=True)
+    for proc in (run_cli("moma-train", *TRAIN, "--out", out, "--resume"),
+                 run_cli("moma-export", out, "--out", tmp_path / "bundle"),
+                 run_cli("moma-eval", out, "--weights", "2", "--utility-weights", "2", "--episodes", "1")):
+        assert proc.returncode == 2, proc.stderr
+        assert_one_line_error(proc, words)
+    assert not (tmp_path / "bundle").exists()
 
 
 # --- a full disk -------------------------------------------------------------------------------------------------

@@ -1,12 +1,13 @@
 """Training checkpoints: tensors in safetensors, replay buffer in .npz (allow_pickle=False), the rest JSON.
 
 Written to a temp directory (every file fsynced) and renamed into place (`moma_ac.util.io.replace_dir`: the
-previous checkpoint waits aside as `.checkpoint.old` until the new one is in place), so a kill at any moment
-leaves one complete checkpoint: `recover` finds it. `state.json` carries the sha256 of every file and of its own
-content (`sha256`, tagged with the step it was written at); `load` checks them, and that the networks, the Adam
-moments and the buffer's rows are finite (and the rows plausible: ReplayBuffer.implausible), so a damaged checkpoint is refused with one line instead of training
-on to NaN. A checkpoint written before the checksums existed (no `sha256`, or one left behind by that version
-rewriting a newer checkpoint's state: its step differs) loads with one MomaWarning, checked finite only.
+previous checkpoint waits aside as `.checkpoint.<random>.old` until the new one is in place), so a kill at any
+moment leaves one complete checkpoint: `recover` finds it. `state.json` carries the sha256 of every file and of its
+own content (`sha256`, tagged with the step it was written at) and `format_version`; `load` checks them, and that
+the networks, the Adam moments and the buffer's rows are finite (and the rows plausible: ReplayBuffer.implausible),
+so a damaged checkpoint is refused with one line instead of training on to NaN. A checkpoint written before the
+checksums existed (no `sha256`, no `format_version`, no map under another key) loads with one MomaWarning, checked
+finite only; any other state.json without a valid map (missing, renamed, of another step) is Damaged.
 """
 from __future__ import annotations
 
@@ -30,6 +31,7 @@ from moma_ac.util.io import (aside_dirs, atomic_write_json, file_sha256, fsync_d
 
 MODEL, BUFFER, STATE = "model.safetensors", "buffer.npz", "state.json"
 DIGESTS = "sha256"  # state.json's key: {"step": N, MODEL: hex, BUFFER: hex, STATE: hex of the rest of state.json}
+VERSION, FORMAT_VERSION = "format_version", 2  # state.json's key, written with the map: its absence is no legacy
 UNREADABLE = (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, SafetensorError)
 
 
@@ -114,7 +116,7 @@ def write(path: Path, model: bytes, fields: dict[str, np.ndarray], state: dict) 
             os.fsync(f.fileno())
         fault_point(BUFFER)
         digests = {"step": state["step"], MODEL: hashlib.sha256(model).hexdigest(), BUFFER: file_sha256(current)}
-        state = {k: v for k, v in state.items() if k != DIGESTS}
+        state = {**{k: v for k, v in state.items() if k != DIGESTS}, VERSION: FORMAT_VERSION}
         digests[STATE] = state_digest(state)
         current = tmp / STATE
         atomic_write_json(current, {**state, DIGESTS: digests})
@@ -140,11 +142,19 @@ def _write_file(path: Path, data: bytes) -> None:
 
 def verify(path: Path, state: dict, files=(MODEL, BUFFER), blobs: dict[str, bytes] | None = None) -> bool:
     """Check `files` (their bytes in `blobs` where given, else on disk) and the state against state.json's sha256
-    map (popped from `state`). True when checked, False for a checkpoint without a current map (legacy: written
-    before the map existed, or its state rewritten by that version since). Damaged when anything differs."""
+    map (popped from `state`, with its format_version). True when checked, False for a legacy checkpoint: no map,
+    no format_version, no map under another key. Damaged when anything differs, and for a state.json of this
+    format whose map is missing, renamed, malformed or of another step."""
     digests = state.pop(DIGESTS, None)
-    if not isinstance(digests, dict) or digests.get("step") != state.get("step"):
+    renamed = [k for k, v in state.items() if isinstance(v, dict) and MODEL in v]  # a map under another key
+    if digests is None and VERSION not in state and not renamed:
         return False
+    if not isinstance(digests, dict) or digests.get("step") != state.get("step"):
+        what = (f"has its sha256 map under {renamed[0]!r}" if digests is None and renamed
+                else "has no sha256 map" if digests is None else "has a malformed sha256 map" if not isinstance(digests, dict)
+                else f"says step {state.get('step')!r} but its sha256 map step {digests.get('step')!r}")
+        raise Damaged(f"checkpoint {str(path)!r}: {STATE} {what} (changed after it was written; a checkpoint the "
+                      f"version before checksums rewrote: delete its {DIGESTS!r} and {VERSION!r} to resume it unchecked)")
     if digests.get(STATE) != state_digest(state):
         raise Damaged(f"checkpoint {str(path)!r}: {STATE} does not match its sha256 (changed after it was written)")
     for name in files:
@@ -155,6 +165,7 @@ def verify(path: Path, state: dict, files=(MODEL, BUFFER), blobs: dict[str, byte
         if got != digests.get(name):
             raise Damaged(f"checkpoint {str(path)!r}: {name} does not match its sha256 in {STATE} "
                           "(damaged or cut short after it was written)")
+    state.pop(VERSION, None)
     return True
 
 
