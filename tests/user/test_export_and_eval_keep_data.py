@@ -205,6 +205,18 @@ def test_eval_writes_nothing_into_a_bundle_without_record(tmp_path, shipped):
         assert tree(shipped) == before
 
 
+def test_eval_png_at_a_hardlink_of_a_bundle_file_leaves_the_bundle_file(tmp_path, shipped):
+    """Before: savefig wrote --png in place, so a hardlink to the bundle's front.png rewrote the bundle's file."""
+    link = tmp_path / "front-link.png"
+    link.hardlink_to(shipped / "front.png")
+    before = tree(shipped)
+    proc = run_cli("moma-eval", shipped, *EVAL, "--png", link)
+    assert proc.returncode == 0, proc.stderr
+    assert tree(shipped) == before
+    assert link.read_bytes() != (shipped / "front.png").read_bytes() and link.stat().st_nlink == 1
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
 def test_eval_record_writes_the_evaluation_into_the_bundle(tmp_path, shipped):
     before = tree(shipped)
     proc = run_cli("moma-eval", shipped, *EVAL, "--record", "--threads", "1", cwd=tmp_path)

@@ -16,10 +16,21 @@ def pyplot():
 
 
 def save(fig, path: str | Path) -> Path:
-    fig.tight_layout()
+    """Write the figure at `path` atomically (a temp file in its directory, renamed over it: a kill leaves the
+    previous file, and a hardlink's other name keeps its bytes); the format is the suffix's (png without one)."""
+    import io
+
+    import matplotlib
+
+    from moma_ac.util.io import atomic_write_bytes
     path = Path(path)
-    fig.savefig(path)
-    pyplot().close(fig)
+    try:
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format=path.suffix[1:].lower() or matplotlib.rcParams["savefig.format"])
+        atomic_write_bytes(path, buf.getvalue())
+    finally:
+        pyplot().close(fig)
     return path
 
 
