@@ -285,6 +285,43 @@ def test_a_state_json_whose_map_disagrees_or_is_gone_is_refused_by_resume_export
     assert not (tmp_path / "bundle").exists()
 
 
+@pytest.mark.parametrize("setting,value", [("max_episode_steps", 61), ("eval_weights", 4), ("utility_weights", 4),
+                                           ("eval_episodes", 2)])
+def test_resume_refuses_changed_evaluation_settings_with_one_line(tmp_path, base, setting, value):
+    """Before: --resume took another --max-episode-steps or evaluation protocol silently (config.json kept the old
+    values, metrics rows mixed protocols)."""
+    out = copy_of(base, tmp_path)
+    files = lambda: sorted(p.name for p in out.iterdir() if p.name != ".run.lock")
+    before = files()
+    with pytest.raises(MomaError, match=f"started with {setting}={RUN[setting]!r}, not {value!r}"):
+        trainer(out, resume=True, **{setting: value})
+    flag = "--" + setting.replace("_", "-")
+    args = [a for i, a in enumerate(TRAIN) if a != flag and (i == 0 or TRAIN[i - 1] != flag)] + [flag, str(value)]
+    proc = run_cli("moma-train", *args, "--out", out, "--resume")
+    assert proc.returncode == 2
+    assert_one_line_error(proc, f"{setting}=")
+    assert files() == before
+
+
+@pytest.mark.parametrize("key,value", [("n_updates", "5"), ("episode", "3"), ("wall_s", "x"), ("rows", "abc"),
+                                       ("rows", [1]), ("last_ckpt_step", 1.5), ("np_rng", []), ("optimizers", None)])
+def test_a_state_json_with_wrong_types_and_recomputed_checksums_is_one_line(tmp_path, base, key, value):
+    """Before: a consistently edited state.json (its sha256 recomputed) with a string n_updates or rows "abc" gave a
+    traceback from the resume or the export; now one line naming the field, exit 2."""
+    out = copy_of(base, tmp_path)
+
+    def edit(state):
+        state[key] = value
+        state["sha256"]["state.json"] = checkpoint.state_digest(state)
+    edited_state(out / "checkpoint", edit)
+    with pytest.raises(checkpoint.Damaged, match=f"field {key}"):
+        trainer(out, resume=True)
+    for proc in (run_cli("moma-train", *TRAIN, "--out", out, "--resume"),
+                 run_cli("moma-export", out, "--out", tmp_path / "bundle")):
+        assert proc.returncode == 2, proc.stderr
+        assert_one_line_error(proc, f"field {key}")
+
+
 # --- a full disk -------------------------------------------------------------------------------------------------
 
 @pytest.fixture

@@ -254,6 +254,24 @@ def test_eval_record_reproduction_without_a_recorded_evaluation_is_one_line(tmp_
     assert tree(shipped) == before
 
 
+def test_eval_record_reproduction_refuses_metrics_measured_with_other_episode_lengths(tmp_path, run, shipped):
+    """Before: metrics of a run evaluated on 10-step episodes could be 'reproduced' by moma-eval's 1000-step ones:
+    the bundle's metrics now record eval_max_episode_steps, and --record-reproduction compares it too."""
+    proc = run_cli("moma-export", run, "--out", tmp_path / "b")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "b" / "manifest.json").read_text())["metrics"]["eval_max_episode_steps"] == 10
+    recorded = json.loads((shipped / "metrics.json").read_text())
+    recorded["eval_max_episode_steps"] = 10
+    (shipped / "metrics.json").write_text(json.dumps(recorded))
+    before = tree(shipped)
+    weights = ["--weights", recorded["eval_weights"], "--utility-weights", recorded["eval_utility_weights"],
+               "--episodes", recorded["eval_episodes"]]
+    proc = run_cli("moma-eval", shipped, *weights, "--record-reproduction")
+    assert proc.returncode == 2
+    assert_one_line_error(proc, "episodes of 10 steps")
+    assert tree(shipped) == before
+
+
 @pytest.mark.parametrize("key,value,text", [
     ("agents.0.observation", DELETE, "agents[0]: field observation is missing"),
     ("agents.2.observation", DELETE, "agents[2]: field observation is missing"),

@@ -127,6 +127,10 @@ def protocol_of(recorded: dict, args) -> None:
     if (args.weights, args.utility_weights, args.episodes) != want:
         raise MomaError("--record-reproduction: use the recorded protocol (--weights, --utility-weights, --episodes "
                         f"{want[0]}, {want[1]}, {want[2]})")
+    steps = recorded.get("eval_max_episode_steps", 1000)  # records before the field: moma-eval's 1000 steps
+    if steps != 1000:
+        raise MomaError(f"--record-reproduction: the recorded metrics were measured on episodes of {steps} steps, "
+                        "moma-eval's are 1000 steps (record the bundle's own first: moma-eval BUNDLE --record)")
     if args.protocol != recorded.get("protocol", "report"):  # records before the field: the report protocol
         raise MomaError(f"--record-reproduction: use the recorded protocol (--protocol {recorded.get('protocol', 'report')})")
 
@@ -138,7 +142,8 @@ def record_bundle(target: Path, task: str, objectives, met: dict, cs, args) -> N
 
     manifest = bundle.read_manifest(target)
     metrics = {**met, "protocol": args.protocol, "step": manifest.get("training", {}).get("steps"), "eval_weights": args.weights,
-               "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_threads": args.threads or None,
+               "eval_utility_weights": args.utility_weights, "eval_episodes": args.episodes, "eval_max_episode_steps": 1000,
+               "eval_threads": args.threads or None,
                "eval_cpu": cpu_capability()}
     record = evaluation_record(cs)
     bundle.record_metrics(target, metrics, record["front"])

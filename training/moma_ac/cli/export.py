@@ -31,7 +31,8 @@ def main(argv=None) -> int:
     metrics = {k: last[k] for k in NAMES if k in last}
     if last:
         metrics.update(step=last["step"], eval_weights=cfg["run"]["eval_weights"],
-                       eval_utility_weights=cfg["run"].get("utility_weights", 50), eval_episodes=cfg["run"]["eval_episodes"])
+                       eval_utility_weights=cfg["run"].get("utility_weights", 50), eval_episodes=cfg["run"]["eval_episodes"],
+                       eval_max_episode_steps=cfg["run"].get("max_episode_steps", 1000))
     from moma_ac.util.io import ensure_writable_dir
     ensure_writable_dir(Path(args.out).resolve().parent)
     front = last.get("front", [])
@@ -52,7 +53,7 @@ def main(argv=None) -> int:
         torch.set_num_threads(1)  # what `moma-eval --threads 1` reproduces bit for bit
         cs = evaluate(actor_policy(actor), spec.task_id, 100, 5, seed=EVAL_SEED)
         metrics = {**cs.metrics(), "protocol": "report", "step": state["step"], "eval_weights": 100, "eval_utility_weights": 50,
-                   "eval_episodes": 5, "eval_threads": 1}
+                   "eval_episodes": 5, "eval_max_episode_steps": 1000, "eval_threads": 1}
         record = evaluation_record(cs)
         front = record["front"]
     out = bundle.export(actor, spec, args.out, algorithm=cfg["run"]["algo"], steps=state["step"],

@@ -176,7 +176,28 @@ def read_state(path: Path) -> dict:
         raise Damaged(f"checkpoint {str(path)!r}: {STATE} is unreadable: {getattr(e, 'strerror', None) or e}") from None
     if not isinstance(state, dict) or not isinstance(state.get("step"), int):
         raise Damaged(f"checkpoint {str(path)!r}: {STATE} is not a checkpoint's state")
+    for key, (check, what) in STATE_FIELDS.items():
+        if key in state and not check(state[key]):
+            raise Damaged(f"checkpoint {str(path)!r}: {STATE} field {key} is {type(state[key]).__name__} "
+                          f"{json.dumps(state[key])[:40]}, not {what}")
     return state
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+STATE_FIELDS = {  # the fields of state.json the loaders read: (check, what it must be)
+    "step": (lambda v: _int(v) and v >= 0, "an integer >= 0"),
+    "episode": (lambda v: _int(v) and v >= 0, "an integer >= 0"),
+    "n_updates": (lambda v: _int(v) and v >= 0, "an integer >= 0"),
+    "last_ckpt_step": (lambda v: _int(v) and v >= 0, "an integer >= 0"),
+    "wall_s": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0, "a number >= 0"),
+    "rows": (lambda v: isinstance(v, list) and all(isinstance(r, dict) for r in v), "a list of metrics rows"),
+    "np_rng": (lambda v: isinstance(v, dict), "a generator state"),
+    "optimizers": (lambda v: isinstance(v, dict), "the optimisers' state"),
+    "reset_seeds": (lambda v: isinstance(v, list) and all(_int(x) for x in v), "a list of integers"),
+}
 
 
 def legacy_warning(path: Path) -> None:
