@@ -149,7 +149,7 @@ def run_sweep(jobs: list[Job], address: str | None = None, num_cpus: int | None 
                 for f in ready:
                     j = futures.pop(f)
                     results[j.out] = identified(j, ray.get(f))
-                    if IN_USE not in results[j.out]:
+                    if IN_USE not in results[j.out] and REFUSED not in results[j.out]:
                         last = f"; last: {j.task} {j.method or j.algo} seed {j.seed} eum {results[j.out]['eum']:.0f}"
                 if progress:
                     bar.n = sum(steps_done(j) for j in jobs)
