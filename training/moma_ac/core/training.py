@@ -20,7 +20,7 @@ import torch
 from moma_ac.core import checkpoint, device as devices, metrics, testbed
 from moma_ac.core.algos import check_algo, config_from_record, make_algo, make_config
 from moma_ac.core.buffer import ReplayBuffer
-from moma_ac.util.errors import MomaError
+from moma_ac.util.errors import MomaError, MomaWarning
 from moma_ac.core.evaluation import EVAL_SEED, EnvPool, evaluate, evaluation_record
 from moma_ac.util.io import aside_dirs, atomic_write_json, atomic_write_text, ensure_writable_dir, remove_temp_leftovers
 from moma_ac.deploy.omega import sample_simplex
@@ -29,9 +29,10 @@ from moma_ac.util.stop import GracefulStop
 from moma_ac.core.tracking import tracker_for
 
 METRIC_FIELDS = ("step", "episode", *metrics.NAMES, "wall_s")
-PROGRESS_FILE = "progress.json"  # {step, steps, episode, wall_s} of a run in flight, every PROGRESS_EVERY_S
+PROGRESS_FILE = "progress.json"  # {step, steps, episode, wall_s, checkpoint_step} of a run in flight, every
+# PROGRESS_EVERY_S and after each checkpoint (checkpoint_step: its last checkpoint's step, 0 before the first)
 PROGRESS_EVERY_S = 5.0
-RECORDS = ("metrics.csv", "metrics.json", PROGRESS_FILE)  # a run that has any is never started over from step 0
+RECORDS = ("metrics.csv", "metrics.json", PROGRESS_FILE)  # a run that has any is never started over silently
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -196,12 +197,7 @@ class Trainer:
                 f"{k}={started[k]!r}, not {mine['algo_config'][k]!r}" for k in changed) + " (a resumed run keeps its settings)")
         state = checkpoint.recover(self.dir, self.algo, self.buffer, self.tgen)
         if state is None:
-            records = [r for r in RECORDS if (self.dir / r).exists()]
-            if records:
-                raise MomaError(f"--resume: {self.run.out!r} holds a run ({', '.join(records)}{self._progress_step()}) "
-                                "but no checkpoint to resume from; nothing was changed. Unpack its capsule "
-                                "(moma-capsule unpack) if it has one, or remove the directory to start it over")
-            return False
+            return self._no_checkpoint()
         remove_temp_leftovers(self.dir)  # half-written files of a run that was killed mid-write
         self.state = state
         try:
@@ -213,17 +209,45 @@ class Trainer:
         write_metrics(self.dir, self.state["rows"])  # drop any row written after the checkpoint
         return True
 
-    def _progress_step(self) -> str:
+    def _no_checkpoint(self) -> bool:
+        """--resume of a run without a usable checkpoint: refused when it had one (an evaluation's metrics row, each
+        followed by a checkpoint, or progress.json's checkpoint_step says so), nothing changed; a run stopped before
+        its first checkpoint (progress.json only, checkpoint_step 0 or, from the version before, absent) has nothing
+        to resume and starts over, with one MomaWarning. Returns False (start)."""
+        reasons = [r for r in RECORDS[:2] if (self.dir / r).exists()]
+        progress, at = None, 0
         try:
-            return f", at step {int(json.loads((self.dir / PROGRESS_FILE).read_text())['step'])}"
-        except (OSError, ValueError, KeyError, TypeError):
-            return ""
+            progress = json.loads((self.dir / PROGRESS_FILE).read_text())
+            at, had = int(progress["step"]), int(progress.get("checkpoint_step", 0))
+            if had:
+                reasons.append(f"progress.json: a checkpoint at step {had}")
+        except FileNotFoundError:
+            pass
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            reasons.append("progress.json unreadable")  # it may have had one
+        if reasons:
+            raise MomaError(f"--resume: {self.run.out!r} holds a run that had a checkpoint ({', '.join(reasons)}"
+                            f"{f'; stopped at step {at}' if at else ''}) but no checkpoint to resume from; nothing "
+                            "was changed. Unpack its capsule (moma-capsule unpack) if it has one, or remove the "
+                            "directory to start it over")
+        if progress is not None:
+            warnings.warn(f"{self.run.out!r} stopped at step {at} before its first checkpoint: nothing to resume, "
+                          "starting it over", MomaWarning, stacklevel=3)
+        return False
 
     def save_checkpoint(self) -> None:
         st = {**self.state, "np_rng": self.rng.bit_generator.state, "n_updates": self.algo.n_updates,
               "last_ckpt_step": self.state["step"]}
         checkpoint.save(self.ckpt_dir, self.algo, self.buffer, st, self.tgen)
         self.state["last_ckpt_step"] = self.state["step"]
+        self.write_progress()  # says a checkpoint exists: a resume that then finds none refuses
+
+    def write_progress(self) -> None:
+        """progress.json, read by moma-sweep's step bar (runs in Ray workers show no bar of their own) and --resume."""
+        st = self.state
+        atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": self.run.steps, "episode": st["episode"],
+                                                     "wall_s": round(st["wall_s"], 1),
+                                                     "checkpoint_step": st["last_ckpt_step"]})
 
     def policy(self):
         policy = actor_policy(devices.on_cpu(self.algo.actor))
@@ -310,9 +334,7 @@ class Trainer:
                         self.tracker.speed(st["step"], st["step"] / max(st["wall_s"], 1e-9))
                     done = st["step"] >= run.steps
                     if done or time.perf_counter() - last_progress >= PROGRESS_EVERY_S:
-                        # read by moma-sweep's step bar (runs in Ray workers show no bar of their own)
-                        atomic_write_json(self.dir / PROGRESS_FILE, {"step": st["step"], "steps": run.steps,
-                                                                     "episode": st["episode"], "wall_s": round(st["wall_s"], 1)})
+                        self.write_progress()
                         last_progress = time.perf_counter()
                     if st["episode"] % run.eval_every_episodes == 0 or done:
                         self.evaluate()
