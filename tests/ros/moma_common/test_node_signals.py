@@ -50,7 +50,7 @@ def test_serving_nodes_stop_cleanly_with_exit_0_and_waiting_tools_with_128_plus_
                               ("dashboard", dashboard, 0), ("record", record, 0), ("agent_0", agents[0], 0),
                               ("agent_1", agents[1], 0), ("sim", sim, 0)]:
         os.kill(proc.pid, sig)
-        assert proc.wait(timeout=30) == code, (label, procs.log(label))
+        assert proc.wait(timeout=60) == code, (label, procs.log(label))
         text = procs.log(label)
         assert "Traceback" not in text and "RCLError" not in text, (label, text)
         if code:

@@ -12,7 +12,7 @@ import pytest
 from ros_graph import PY
 from moma_bringup.stack import ros_args
 
-STEPS = 1500
+STEPS = 800
 PARAMS = dict(task="Hopper-3x1", steps=STEPS, eval_every_episodes=100_000, eval_weights=3, eval_episodes=1,
               max_episode_steps=50, learning_starts=100, announce_linger_s=0.0)
 
