@@ -11,6 +11,7 @@ from scipy import stats
 
 from processes import kill_session
 from conftest import BIN, run_cli
+from moma_ac.core import metrics
 from moma_ac.core.algos import make_config
 from moma_ac.util.errors import MomaError
 from moma_ac.studies.outer_loop import budgets, train_outer_loop
@@ -100,8 +101,9 @@ def test_ray_sweep_resumes_after_kill_and_reports(tmp_path):
         assert int(r["seeds"]) == 2 and float(r["eum_mean"]) == pytest.approx(np.mean(eums))
     with open(out / "report" / "welch.csv") as f:
         tests = list(csv.DictReader(f))
-    assert sum(t["comparison"] == "method" for t in tests) == 2 * 6  # 2 tasks x (td3 vs ind) x 6 metrics
-    assert sum(t["comparison"] == "agents" for t in tests) == 2 * 6  # 2x3 vs 6x1, per method, 6 metrics
+    n_metrics = len(metrics.NAMES)  # eum, eu_cs, consistency, consistency_gap, hv, cardinality, sparsity
+    assert sum(t["comparison"] == "method" for t in tests) == 2 * n_metrics  # 2 tasks x (td3 vs ind)
+    assert sum(t["comparison"] == "agents" for t in tests) == 2 * n_metrics  # 2x3 vs 6x1, per method
     md = (out / "report" / "report.md").read_text()
     assert "| HalfCheetah-6x1 | ind-td3 | 2 | 300 |" in md and "| agents | HalfCheetah-2x3 vs HalfCheetah-6x1 |" in md
     for png in ("curves_HalfCheetah-2x3_eum.png", "curves_HalfCheetah-6x1_hv.png", "fronts_HalfCheetah-6x1.png",
