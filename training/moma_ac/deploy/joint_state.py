@@ -108,3 +108,23 @@ def preference_key(omega) -> tuple[float, ...]:
     """The omega an answer carries (AgentAction.preference, float32) as a hashable key: every agent converts the
     same validated omega to float32 identically, so the sim checks agreement by equality."""
     return tuple(np.asarray(omega, dtype=np.float32).tolist())
+
+
+class JointStateEncoder:
+    """Sim side, the whole robot (sensor_msgs/JointState on joint_states): every hinge and slide joint of a MuJoCo
+    model in qpos order (the root joints too: rootx, rootz, rooty), with position, velocity and effort. Effort is
+    MuJoCo's actuator force on the joint (qfrc_actuator: gear x control for the tasks' motors; N.m on a hinge, N on
+    a slide, 0 on an unactuated joint), as applied in the step that led to the current state (0 after a reset)."""
+
+    HINGE_OR_SLIDE = (2, 3)  # mjtJoint's mjJNT_SLIDE, mjJNT_HINGE
+
+    def __init__(self, model):
+        joints = [j for j in range(model.njnt) if int(model.jnt_type[j]) in self.HINGE_OR_SLIDE]
+        joints.sort(key=lambda j: int(model.jnt_qposadr[j]))
+        self.names = [model.joint(j).name for j in joints]
+        self._qpos = np.array([model.jnt_qposadr[j] for j in joints], dtype=np.int64)
+        self._dof = np.array([model.jnt_dofadr[j] for j in joints], dtype=np.int64)
+
+    def encode(self, data) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """-> (position, velocity, effort) float64 arrays aligned with `self.names`, from MuJoCo's data."""
+        return data.qpos[self._qpos], data.qvel[self._dof], data.qfrc_actuator[self._dof]
