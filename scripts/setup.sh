@@ -10,6 +10,18 @@ if [ ! -x .venv/bin/python ]; then
   echo "[setup] creating .venv with $($PY --version)"
   "$PY" -m venv .venv
 fi
+# The activation is the ROS workspace's environment too, so `. .venv/bin/activate && cd ros_ws && colcon build`
+# works as typed: the venv is the ROS prefix (the PyPI wheels install their CMake configs and ament index under
+# it) and ros_ws/colcon_defaults.yaml carries the build options. Rewritten on every run (idempotent).
+sed -i '/^# >>> moma ROS environment/,/^# <<< moma ROS environment/d' .venv/bin/activate
+cat >> .venv/bin/activate <<HOOK
+# >>> moma ROS environment (written by scripts/setup.sh) >>>
+case ":\${AMENT_PREFIX_PATH:-}:" in *":\$VIRTUAL_ENV:"*) ;; *) AMENT_PREFIX_PATH="\$VIRTUAL_ENV\${AMENT_PREFIX_PATH:+:\$AMENT_PREFIX_PATH}";; esac
+case ":\${CMAKE_PREFIX_PATH:-}:" in *":\$VIRTUAL_ENV:"*) ;; *) CMAKE_PREFIX_PATH="\$VIRTUAL_ENV\${CMAKE_PREFIX_PATH:+:\$CMAKE_PREFIX_PATH}";; esac
+export AMENT_PREFIX_PATH CMAKE_PREFIX_PATH
+export COLCON_DEFAULTS_FILE="\${COLCON_DEFAULTS_FILE:-$PWD/ros_ws/colcon_defaults.yaml}"
+# <<< moma ROS environment <<<
+HOOK
 . .venv/bin/activate
 stamp=.venv/.moma-requirements.sha
 want=$(sha256sum requirements.txt training/pyproject.toml | sha256sum | cut -d' ' -f1)
@@ -35,8 +47,16 @@ if ! command -v chromium >/dev/null; then
   fi
 fi
 # ROS packages importable from the venv (python -m moma_sim.sim_node ...) and the stack's CLIs on PATH
+# through a directory holding only their Python packages (symlinks into src/: edits take effect at once), not the
+# package roots, whose launch/ and test/ directories would import as namespace packages (`import launch`)
 site=$(python -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
-ls -d "$PWD"/ros_ws/src/moma_*/ 2>/dev/null | sed 's:/$::' | grep -v moma_interfaces > "$site/moma_ros.pth"
+pkgs=.venv/lib/moma-ros-packages
+mkdir -p "$pkgs"
+for init in ros_ws/src/moma_*/moma_*/__init__.py; do
+  ln -sfn "$PWD/$(dirname "$init")" "$pkgs/"
+done
+find "$pkgs" -maxdepth 1 -xtype l -delete  # a package removed from src/
+pth="$PWD/$pkgs"  # written once, at the end, so the path is never half-made
 for tool in "moma-stack moma_bringup.stack" "moma-pref moma_bringup.pref" "moma-record moma_bringup.record" "moma-announce moma_trainer.announce" \
             "moma-dashboard moma_bringup.dashboard" \
             "moma-trainer-node moma_trainer.trainer_node"; do
@@ -53,11 +73,8 @@ import importlib.util, os, sys
 spec = importlib.util.find_spec("tf2_msgs")
 sys.exit(0 if spec and os.path.join(os.getcwd(), "ros_ws") not in (spec.origin or "") else 1)
 PY
-  # the venv is the ROS prefix (the PyPI wheels install their CMake configs and ament index under it)
-  (cd ros_ws && AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" \
-     CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}" \
-     colcon --log-base log build --symlink-install --event-handlers console_cohesion- \
-       --cmake-args -DPython3_EXECUTABLE="$VIRTUAL_ENV/bin/python" -DBUILD_TESTING=OFF >/tmp/moma-colcon.log 2>&1) \
+  # exactly what a ROS user types: the activation is the whole environment, colcon_defaults.yaml the options
+  (cd ros_ws && colcon build >/tmp/moma-colcon.log 2>&1) \
     || { tail -30 /tmp/moma-colcon.log >&2; echo "[setup] error: colcon build failed" >&2; exit 1; }
   # the message packages usable from the venv without sourcing install/setup.bash: their libraries where the
   # wheels' bootstrapper puts LD_LIBRARY_PATH (.venv/lib), their Python packages on the path, .msg files in share/
@@ -66,7 +83,8 @@ PY
     [ -d "$idl/lib" ] || continue
     ln -sf "$PWD/$idl"/lib/lib*.so .venv/lib/
     ln -sfn "$PWD/$idl/share/$pkg" ".venv/share/$pkg"
-    ls -d "$PWD/$idl"/lib/python3*/site-packages >> "$site/moma_ros.pth"
+    pth+=$'\n'$(ls -d "$PWD/$idl"/lib/python3*/site-packages)
   done
 fi
+echo "$pth" > "$site/moma_ros.pth.tmp" && mv "$site/moma_ros.pth.tmp" "$site/moma_ros.pth"
 echo "[setup] ok"
