@@ -5,7 +5,7 @@ every minute; prints every process's RSS growth, missed steps, swaps applied and
                          [--mode realtime]
 
 The swaps alternate between the bundle and a second bundle of the same task (a randomly initialised actor,
-exported to a temporary directory), sent as PolicyWeights on each agent's own topic (moma-announce --weights).
+exported to a temporary directory), sent as PolicyWeights on each agent's own topic (moma-announce --send-weights).
 RSS is sampled every 10 s from /proc; growth is measured from the first sample after the warm-up (the first
 swap of each direction loads torch modules once) to the last. Not a test: it reports, it does not judge.
 """

@@ -28,8 +28,8 @@ recorder = None
 if mcap:  # started first, so it subscribes before the first step
     recorder = subprocess.Popen([sys.executable, "-m", "moma_bringup.record", "--out", mcap], env=env)
 stack = subprocess.Popen([sys.executable, "-m", "moma_bringup.stack", "up", "--task", manifest["task_id"],
-                          "--bundle", path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
-                          "--preference", *map(str, omegas[0]), "--paused"], env=env, stdout=subprocess.DEVNULL)
+                          path, "--episodes", str(per_omega * len(omegas)), "--max-episode-steps", str(steps),
+                          "--omega", *map(str, omegas[0]), "--paused"], env=env, stdout=subprocess.DEVNULL)
 rclpy.init()
 node = rclpy.create_node("moma_demo")
 pref = node.create_publisher(Float32MultiArray, graph.preference_topic("/moma"), graph.LATCHED)

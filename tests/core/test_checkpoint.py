@@ -31,7 +31,7 @@ MomaWarning = getattr(errors, "MomaWarning", UserWarning)  # (so that this file 
 
 HELPER = Path(__file__).resolve().parents[1] / "helpers" / "killed_checkpoint.py"
 TRAIN = ["--task", RUN["task"], "--steps", RUN["steps"], "--seed", RUN["seed"], "--eval-every-episodes",
-         RUN["eval_every_episodes"], "--eval-weights", RUN["eval_weights"], "--utility-weights", RUN["utility_weights"],
+         RUN["eval_every_episodes"], "--coverage-omegas", RUN["eval_weights"], "--eum-omegas", RUN["utility_weights"],
          "--eval-episodes", RUN["eval_episodes"], "--max-episode-steps", RUN["max_episode_steps"], "--checkpoint-every",
          RUN["checkpoint_every"], "--threads", RUN["threads"], "--learning-starts", CFG["learning_starts"],
          "--batch-size", CFG["batch_size"], "--hidden", *CFG["hidden"], "--no-progress"]
@@ -279,7 +279,7 @@ def test_a_state_json_whose_map_disagrees_or_is_gone_is_refused_by_resume_export
         trainer(out, resume=True)
     for proc in (run_cli("moma-train", *TRAIN, "--out", out, "--resume"),
                  run_cli("moma-export", out, "--out", tmp_path / "bundle"),
-                 run_cli("moma-eval", out, "--weights", "2", "--utility-weights", "2", "--episodes", "1")):
+                 run_cli("moma-eval", out, "--coverage-omegas", "2", "--eum-omegas", "2", "--episodes", "1")):
         assert proc.returncode == 2, proc.stderr
         assert_one_line_error(proc, words)
     assert not (tmp_path / "bundle").exists()

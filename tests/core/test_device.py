@@ -63,7 +63,7 @@ def test_on_cpu_keeps_a_cpu_module():  # (its copy branch needs a GPU: untested 
 def test_a_device_that_is_not_there_is_refused_with_one_line(tmp_path):
     bad = run_cli("moma-train", "--device", "gpu", "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "--device must be one of auto, cpu, cuda" in bad.stderr
-    small = ["--steps", "200", "--eval-every-episodes", "1", "--eval-weights", "2", "--utility-weights", "2",
+    small = ["--steps", "200", "--eval-every-episodes", "1", "--coverage-omegas", "2", "--eum-omegas", "2",
              "--eval-episodes", "1", "--max-episode-steps", "100", "--learning-starts", "100", "--no-progress"]
     cuda = run_cli("moma-train", "--device", "cuda", *small, "--out", tmp_path / "cuda", timeout=300)
     if torch.cuda.is_available():  # where there is a GPU the same command trains on it

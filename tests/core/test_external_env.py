@@ -23,7 +23,7 @@ def test_momalands_api_test_passes_on_the_testbed_env(capsys):
 def test_moma_train_runs_moma_td3_on_a_momaland_env_and_its_bundle_runs(tmp_path):
     run, out = tmp_path / "run", tmp_path / "bundle"
     r = run_cli("moma-train", "--task", "momaland:catch_v0", "--steps", "1500", "--out", run, "--seed", "0",
-                "--max-episode-steps", "100", "--eval-weights", "5", "--utility-weights", "5", "--eval-episodes", "1",
+                "--max-episode-steps", "100", "--coverage-omegas", "5", "--eum-omegas", "5", "--eval-episodes", "1",
                 "--checkpoint-every", "1500", "--no-progress")
     assert r.returncode == 0, r.stderr
     rows = json.loads((run / "metrics.json").read_text())

@@ -98,7 +98,7 @@ def test_onnx_refuses_a_file_that_does_not_match(tmp_path):
 
 
 def test_moma_export_onnx_writes_every_agent(tmp_path):
-    args = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--eval-weights", "2",
+    args = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--coverage-omegas", "2",
             "--eval-episodes", "1", "--max-episode-steps", "10", "--out", tmp_path / "r", "--no-progress"]
     assert run_cli("moma-train", *args).returncode == 0
     out = run_cli("moma-export", tmp_path / "r", "--out", tmp_path / "b", "--onnx")
@@ -106,3 +106,31 @@ def test_moma_export_onnx_writes_every_agent(tmp_path):
     assert "ONNX: agent_0.onnx, agent_1.onnx" in out.stdout
     manifest = bundle.read_manifest(tmp_path / "b")
     assert [a["onnx"]["file"] for a in manifest["agents"]] == ["agent_0.onnx", "agent_1.onnx"]
+
+
+def test_moma_export_bundle_onnx_adds_onnx_to_a_shipped_bundle_and_keeps_its_weights(tmp_path):
+    """`moma-export BUNDLE --onnx` (issue 41 item 5): a shipped bundle gets its ONNX files without a run; the
+    weights, the recorded figures and every other file stay byte for byte; onnxruntime acts as the numpy policy."""
+    import hashlib
+
+    shipped = tmp_path / "Hopper-3x1"
+    shutil.copytree(REPO / "bundles" / "Hopper-3x1", shipped)
+    before = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in shipped.iterdir() if p.name != "manifest.json"}
+    refused = run_cli("moma-export", shipped)  # a bundle without --onnx: nothing to do, said in one line
+    assert refused.returncode == 2 and "takes --onnx only" in refused.stderr and len(refused.stderr.splitlines()) == 1
+    out = run_cli("moma-export", shipped, "--onnx")
+    assert out.returncode == 0 and not out.stderr.strip(), out.stderr
+    manifest = bundle.read_manifest(shipped)
+    assert [a["onnx"]["file"] for a in manifest["agents"]] == ["agent_0.onnx", "agent_1.onnx", "agent_2.onnx"]
+    assert {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in shipped.iterdir()
+            if p.name in before} == before  # nothing it held was rewritten
+    original = bundle.read_manifest(REPO / "bundles" / "Hopper-3x1")
+    assert [{k: v for k, v in a.items() if k != "onnx"} for a in manifest["agents"]] == original["agents"]
+    assert manifest["metrics"] == original["metrics"]
+    rng = np.random.default_rng(0)
+    for i in range(3):
+        policy = bundle.load_agent(shipped, i)
+        obs = rng.normal(size=(4, policy.spec.obs_dim)).astype(np.float32)
+        omega = np.full((4, policy.omega_dim), 1.0 / policy.omega_dim, dtype=np.float32)
+        onnx_policy = onnx_agent.OnnxAgent(shipped / f"agent_{i}.onnx")
+        np.testing.assert_allclose(onnx_policy(obs, omega), policy(obs, omega), atol=1e-5)

@@ -13,7 +13,7 @@ from moma_ac.core import metrics, tracking
 from moma_ac.studies.outer_loop import train_outer_loop
 from moma_ac.core.training import RunConfig, Trainer
 
-SMALL = ["--task", "HalfCheetah-2x3", "--eval-every-episodes", "1", "--eval-weights", "3", "--utility-weights", "3",
+SMALL = ["--task", "HalfCheetah-2x3", "--eval-every-episodes", "1", "--coverage-omegas", "3", "--eum-omegas", "3",
          "--eval-episodes", "1", "--max-episode-steps", "200", "--learning-starts", "200", "--batch-size", "32",
          "--hidden", "32", "--no-progress"]
 

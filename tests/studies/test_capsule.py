@@ -171,7 +171,7 @@ def test_a_killed_outer_loop_sweep_resumed_from_capsules_in_a_fresh_tree_ends_li
 
     sweep = ["--tasks", "Hopper-3x1", "--algos", "outer-td3", "--grid-size", "2", "--seeds", "1", "--steps", "1200",
              "--checkpoint-every", "150", "--learning-starts", "100", "--batch-size", "32", "--hidden", "32", "32",
-             "--eval-weights", "3", "--utility-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
+             "--coverage-omegas", "3", "--eum-omegas", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
              "--cpus", "1", "--threads", "1", "--no-progress"]
     whole, cut, caps = tmp_path / "whole", tmp_path / "cut", tmp_path / "caps"
     assert run_cli("moma-sweep", *sweep, "--out", whole, timeout=300).returncode == 0

@@ -13,9 +13,9 @@ from processes import assert_one_line_error
 def test_render_writes_one_panel_per_omega_and_labels_returns(tmp_path, actor_and_bundle):
     _, bundle = actor_and_bundle
     out = tmp_path / "demo.gif"
-    proc = run_cli("moma-render", bundle, "--omega", "1,0", "--omega", "0.2,0.8", "--omega", "0,1",
+    proc = run_cli("moma-render", bundle, "--omega", "1", "0", "--omega", "0.2", "0.8", "--omega", "0", "1",
                    "--steps", "6", "--width", "64", "--height", "48", "--out", out)
-    assert proc.returncode == 0, proc.stderr
+    assert proc.returncode == 0 and "deprecated" not in proc.stderr, proc.stderr  # (PyOpenGL may print a line)
     assert proc.stdout.count("6 frames") == 3 and "omega=(0.2, 0.8)" in proc.stdout
     gif = Image.open(out)
     assert gif.size == (3 * 64, 48) and gif.n_frames == 6
@@ -29,9 +29,9 @@ def test_render_writes_one_panel_per_omega_and_labels_returns(tmp_path, actor_an
 
 def test_render_bad_input(tmp_path, actor_and_bundle):
     _, bundle = actor_and_bundle
-    assert_one_line_error(run_cli("moma-render", bundle, "--omega", "a,b", "--out", tmp_path / "x.gif"),
-                          "expected comma-separated numbers")
-    assert_one_line_error(run_cli("moma-render", bundle, "--omega", "1,0,0", "--out", tmp_path / "x.gif"),
+    assert_one_line_error(run_cli("moma-render", bundle, "--omega", "a", "b", "--out", tmp_path / "x.gif"),
+                          "'a' is not a number")
+    assert_one_line_error(run_cli("moma-render", bundle, "--omega", "1", "0", "0", "--out", tmp_path / "x.gif"),
                           "preference [1.0, 0.0, 0.0] has 3 values, expected 2")
     assert_one_line_error(run_cli("moma-render", tmp_path / "none", "--out", tmp_path / "x.gif"), "is not a directory")
     assert not (tmp_path / "x.gif").exists()

@@ -195,7 +195,7 @@ def test_the_studys_collect_keeps_records_and_each_moma_runs_final_actor(tmp_pat
     for algo in ("moma-td3", "ind-td3"):
         run = runs / "HalfCheetah-2x3" / algo / "seed_0"
         r = run_cli("moma-train", "--task", "HalfCheetah-2x3", "--algo", algo, "--steps", "200", "--seed", "0",
-                    "--out", run, "--checkpoint-every", "200", "--max-episode-steps", "100", "--eval-weights", "3",
+                    "--out", run, "--checkpoint-every", "200", "--max-episode-steps", "100", "--coverage-omegas", "3",
                     "--eval-episodes", "1", "--no-progress")
         assert r.returncode == 0, r.stderr
         (run / "done.json").write_text("{}")

@@ -65,7 +65,7 @@ def test_outer_loop_splits_budget_and_covers_with_grid_policies(tmp_path):
 
 
 SWEEP = ["--tasks", "HalfCheetah-2x3,HalfCheetah-6x1", "--algos", "moma-td3,ind-td3", "--seeds", "2", "--steps", "300",
-         "--eval-every-episodes", "2", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "50",
+         "--eval-every-episodes", "2", "--coverage-omegas", "3", "--eval-episodes", "1", "--max-episode-steps", "50",
          "--learning-starts", "100", "--batch-size", "16", "--hidden", "16", "--cpus", "2", "--no-progress"]
 
 
@@ -124,10 +124,10 @@ def test_sweep_accepts_every_moma_train_option():
 def test_sweep_applies_train_options_to_its_runs_and_names_them(tmp_path):
     out = tmp_path / "sweep"
     opts = ["--preference-relabel", "0.5", "--preference-alpha", "2", "4", "--objective-norm", "reward-std",
-            "--actor-partner-actions", "policy", "--update-precision", "bfloat16", "--utility-weights", "4",
+            "--actor-partner-actions", "policy", "--update-precision", "bfloat16", "--eum-omegas", "4",
             "--tensorboard", tmp_path / "tb"]
     res = run_cli("moma-sweep", "--tasks", "HalfCheetah-2x3", "--algos", "moma-td3", "--seeds", "1", "--steps", "120",
-                  "--eval-every-episodes", "5", "--eval-weights", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
+                  "--eval-every-episodes", "5", "--coverage-omegas", "3", "--eval-episodes", "1", "--max-episode-steps", "60",
                   "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "1",
                   "--name", "shipped", *opts, "--out", out, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]

@@ -26,11 +26,11 @@ def test_eval_and_export_bad_targets(tmp_path, actor_and_bundle):
     m = json.loads((path / "manifest.json").read_text())
     m["agents"][1]["sha256"] = "f" * 64
     (path / "manifest.json").write_text(json.dumps(m))
-    assert_one_line_error(run_cli("moma-eval", path, "--weights", "2", "--episodes", "1"), "sha256 does not match")
+    assert_one_line_error(run_cli("moma-eval", path, "--coverage-omegas", "2", "--episodes", "1"), "sha256 does not match")
 
 
 def test_train_refuses_to_overwrite_a_run(tmp_path):
-    args = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--eval-weights", "2",
+    args = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--coverage-omegas", "2",
             "--eval-episodes", "1", "--max-episode-steps", "10", "--out", tmp_path / "r", "--no-progress"]
     assert run_cli("moma-train", *args).returncode == 0
     assert_one_line_error(run_cli("moma-train", *args), "pass --resume")

@@ -99,3 +99,119 @@ def test_the_readme_reads_in_a_minute():
     text = (REPO / "README.md").read_text()
     assert len(text) < 8000 and "```mermaid" in text and "media/dashboard.png" in text
     assert "scripts/test.sh" in text  # the test command CI runs (.ci/run)
+
+
+# --- one CLI grammar (issue 41 item 5): every moma-* command's parser, as argparse builds it ---
+# (module, the command's name); the ROS nodes (moma-trainer-node, sim_node, policy_node) take ROS parameters
+CLIS = {"moma-train": "moma_ac.cli.train", "moma-eval": "moma_ac.cli.evaluate", "moma-export": "moma_ac.cli.export",
+        "moma-sweep": "moma_ac.cli.sweep", "moma-report": "moma_ac.cli.report",
+        "moma-overestimate": "moma_ac.cli.overestimate", "moma-render": "moma_ac.cli.render",
+        "moma-capsule": "moma_ac.cli.capsule", "moma-distill": "moma_ac.cli.distill",
+        "moma-stack": "moma_bringup.stack", "moma-pref": "moma_bringup.pref", "moma-record": "moma_bringup.record",
+        "moma-dashboard": "moma_bringup.dashboard", "moma-announce": "moma_trainer.announce"}
+# spellings of earlier versions: hidden aliases now, never a listed option
+RETIRED = {"--preference", "--bundle", "--weights", "--eval-weights", "--utility-weights"}
+TAKES_A_BUNDLE = {"moma-eval", "moma-export", "moma-render", "moma-distill", "moma-stack up", "moma-dashboard",
+                  "moma-announce"}
+
+
+class _Captured(Exception):
+    def __init__(self, parser):
+        self.parser = parser
+
+
+def parsers():
+    """{command (and subcommand): its ArgumentParser}, captured at the command's parse_args."""
+    import argparse
+    import importlib
+
+    out = {}
+    for name, module in CLIS.items():
+        def capture(self, *a, **k):
+            raise _Captured(self)
+        saved = argparse.ArgumentParser.parse_known_args
+        argparse.ArgumentParser.parse_known_args = capture
+        try:
+            importlib.import_module(module).main([])
+        except _Captured as c:
+            out[name] = c.parser
+        finally:
+            argparse.ArgumentParser.parse_known_args = saved
+        for action in out[name]._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                out.update({f"{name} {sub}": p for sub, p in action.choices.items()})
+    return out
+
+
+def test_every_moma_command_is_in_the_grammar_check():
+    scripts = re.findall(r'^(moma-[a-z]+) = ', (REPO / "training" / "pyproject.toml").read_text(), re.M)
+    tools = re.findall(r'"(moma-[a-z]+) moma_', (REPO / "scripts" / "setup.sh").read_text())
+    assert set(scripts) | set(tools) - {"moma-trainer-node"} == set(CLIS)
+
+
+def test_every_moma_command_speaks_one_grammar():
+    import argparse
+
+    from moma_ac import TASKS
+    from moma_ac.util import cli_args
+
+    found = parsers()
+    assert set(CLIS) <= set(found)
+    problems = []
+    for name, parser in found.items():
+        visible = [a for a in parser._actions if a.help is not argparse.SUPPRESS
+                   and not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction))]
+        for a in visible:
+            label = "/".join(a.option_strings) or a.dest
+            if not (a.help or "").strip():
+                problems.append(f"{name} {label}: no help text")
+            shown = parser._get_formatter()._expand_help(a) if a.help else ""
+            if shown.count("(default:") > 1 or "(default: None)" in shown:
+                problems.append(f"{name} {label}: help shows '(default: None)' or two defaults")
+            if set(a.option_strings) & RETIRED:
+                problems.append(f"{name} {label}: a retired spelling listed as an option")
+            if "--omega" in a.option_strings and not isinstance(a, cli_args._OmegaAction):
+                problems.append(f"{name} --omega: not the shared omega grammar (cli_args.add_omega)")
+            if a.option_strings and "bundle" in a.dest:
+                problems.append(f"{name} {label}: the bundle is a positional argument")
+            if "--task" in a.option_strings and not all(t in a.help for t in TASKS):
+                problems.append(f"{name} --task: its help does not list the task ids")
+        hidden = [a for a in parser._actions if a.help is argparse.SUPPRESS and a.option_strings]
+        for a in hidden:  # every hidden option is a deprecated alias that says so
+            if not type(a).__name__ == "Deprecated":
+                problems.append(f"{name} {a.option_strings}: hidden, and not a deprecated alias")
+        positionals = [a for a in visible if not a.option_strings]
+        if name in TAKES_A_BUNDLE and not any("BUNDLE" in (a.metavar or a.dest.upper()) or "bundle" in a.dest
+                                              for a in positionals):
+            problems.append(f"{name}: takes a bundle, but not as a positional argument")
+        omega_like = [a for a in visible if a.option_strings and a.nargs == "+" and a.type is float]
+        problems += [f"{name} {a.option_strings}: omega values through another flag than --omega" for a in omega_like]
+    assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize("argv, notice", [
+    (["moma-stack", "up", "--bundle", "B", "--preference", "0.5", "0.5"],
+     ["--bundle is deprecated: use the positional BUNDLE", "--preference is deprecated: use --omega"]),
+    (["moma-eval", "RUN", "--weights", "3", "--utility-weights", "4"],
+     ["--weights is deprecated: use --coverage-omegas", "--utility-weights is deprecated: use --eum-omegas"]),
+    (["moma-train", "--eval-weights", "3"], ["--eval-weights is deprecated: use --coverage-omegas"]),
+    (["moma-render", "B", "--omega", "1,0", "--omega", "0", "1", "--out", "x.gif"], ["deprecated: use --omega 1 0"]),
+    (["moma-announce", "B", "--weights"], ["--weights is deprecated: use --send-weights"]),
+    (["moma-dashboard", "--bundle", "B"], ["--bundle is deprecated: use the positional BUNDLE"]),
+])
+def test_old_spellings_still_parse_with_one_line_notice_each(argv, notice, capsys):
+    """Scripts users wrote keep working: an old spelling parses to what the new one gives, plus one line."""
+    import argparse
+
+    parser = parsers()[" ".join(argv[:2]) if argv[0] == "moma-stack" else argv[0]]
+    args = parser.parse_args(argv[2:] if argv[0] == "moma-stack" else argv[1:])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == len(notice) and all(n in line for n, line in zip(notice, err)), err
+    if argv[0] == "moma-stack":
+        from moma_ac.util.cli_args import bundle_of
+        assert bundle_of(parser, args) == "B" and args.preference == [0.5, 0.5]
+    if argv[0] == "moma-render":
+        assert args.omega == [[1.0, 0.0], [0.0, 1.0]]
+    if argv[0] == "moma-eval":
+        assert (args.weights, args.utility_weights) == (3, 4)
+    assert isinstance(args, argparse.Namespace)

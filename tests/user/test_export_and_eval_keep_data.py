@@ -11,9 +11,9 @@ from conftest import REPO, run_cli
 from processes import assert_one_line_error
 from manifests import DELETE, edit_manifest
 
-TRAIN = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--eval-weights", "2", "--eval-episodes", "1",
+TRAIN = ["--steps", "30", "--learning-starts", "10", "--batch-size", "8", "--coverage-omegas", "2", "--eval-episodes", "1",
          "--max-episode-steps", "10", "--no-progress"]
-EVAL = ["--weights", "2", "--utility-weights", "2", "--episodes", "1"]  # a few seconds on a shipped bundle
+EVAL = ["--coverage-omegas", "2", "--eum-omegas", "2", "--episodes", "1"]  # a few seconds on a shipped bundle
 
 
 def tree(root):
@@ -264,7 +264,7 @@ def test_eval_record_reproduction_refuses_metrics_measured_with_other_episode_le
     recorded["eval_max_episode_steps"] = 10
     (shipped / "metrics.json").write_text(json.dumps(recorded))
     before = tree(shipped)
-    weights = ["--weights", recorded["eval_weights"], "--utility-weights", recorded["eval_utility_weights"],
+    weights = ["--coverage-omegas", recorded["eval_weights"], "--eum-omegas", recorded["eval_utility_weights"],
                "--episodes", recorded["eval_episodes"]]
     proc = run_cli("moma-eval", shipped, *weights, "--record-reproduction")
     assert proc.returncode == 2

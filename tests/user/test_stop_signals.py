@@ -15,7 +15,7 @@ from conftest import BIN, run_cli
 from processes import kill_session
 
 TRAIN = ["--task", "Hopper-3x1", "--steps", "1500", "--max-episode-steps", "50", "--eval-every-episodes", "100000",
-         "--checkpoint-every", "100000", "--eval-weights", "3", "--utility-weights", "3", "--eval-episodes", "1",
+         "--checkpoint-every", "100000", "--coverage-omegas", "3", "--eum-omegas", "3", "--eval-episodes", "1",
          "--learning-starts", "100", "--batch-size", "32", "--hidden", "32", "32", "--seed", "4", "--threads", "1",
          "--no-progress"]
 

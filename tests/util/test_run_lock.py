@@ -56,8 +56,8 @@ def test_a_filesystem_without_flock_runs_unlocked_and_says_so(tmp_path, monkeypa
 
 def test_moma_train_beside_a_run_in_use_exits_with_one_line_and_leaves_the_run_alone(tmp_path, holders):
     out = tmp_path / "run"
-    tiny = ["--task", "Hopper-3x1", "--steps", "120", "--eval-every-episodes", "2", "--eval-weights", "2",
-            "--utility-weights", "2", "--eval-episodes", "1", "--max-episode-steps", "40", "--learning-starts", "50",
+    tiny = ["--task", "Hopper-3x1", "--steps", "120", "--eval-every-episodes", "2", "--coverage-omegas", "2",
+            "--eum-omegas", "2", "--eval-episodes", "1", "--max-episode-steps", "40", "--learning-starts", "50",
             "--batch-size", "16", "--hidden", "16", "--no-progress", "--out", out]
     assert run_cli("moma-train", *tiny).returncode == 0
     written = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.name != ".run.lock"}
@@ -74,7 +74,7 @@ def test_moma_train_beside_a_run_in_use_exits_with_one_line_and_leaves_the_run_a
 def test_a_sweep_leaves_a_run_in_use_to_its_writer_and_finishes_the_others(tmp_path, holders):
     out = tmp_path / "sweep"
     sweep = ["--tasks", "Hopper-3x1", "--algos", "moma-td3", "--seeds", "2", "--steps", "120", "--eval-every-episodes",
-             "2", "--eval-weights", "2", "--utility-weights", "2", "--eval-episodes", "1", "--max-episode-steps", "40",
+             "2", "--coverage-omegas", "2", "--eum-omegas", "2", "--eval-episodes", "1", "--max-episode-steps", "40",
              "--learning-starts", "50", "--batch-size", "16", "--hidden", "16", "--cpus", "2", "--no-progress",
              "--out", out]
     seed_0, seed_1 = out / "Hopper-3x1" / "moma-td3" / "seed_0", out / "Hopper-3x1" / "moma-td3" / "seed_1"

@@ -123,7 +123,7 @@ def test_configure_with_a_bad_bundle_fails_and_the_node_cannot_be_activated(grap
 def test_moma_stack_activates_its_agents_and_stops_when_one_fails_to_configure(ros, actor_and_bundle, tmp_path):
     procs, lis = ros
     _, path = actor_and_bundle
-    stack = procs.start("stack", [str(BIN / "moma-stack"), "up", "--bundle", str(path), "--max-episode-steps", "100000"])
+    stack = procs.start("stack", [str(BIN / "moma-stack"), "up", str(path), "--max-episode-steps", "100000"])
     lis.wait_for(lambda: "configured and active" in procs.log("stack"), 90, "the stack's bring-up")
     assert [lis.lifecycle_state(f"/moma/agent_{i}_policy") for i in range(2)] == ["active", "active"]
     answers_flow(lis, 0)
@@ -131,7 +131,7 @@ def test_moma_stack_activates_its_agents_and_stops_when_one_fails_to_configure(r
     assert stack.returncode == 130 and procs.log("stack").count("shut down: exiting") == 2
 
     bad, _, _ = corrupt(path, tmp_path, 1)
-    r = subprocess.run([str(BIN / "moma-stack"), "up", "--bundle", str(bad)], env=procs.env, capture_output=True,
+    r = subprocess.run([str(BIN / "moma-stack"), "up", str(bad)], env=procs.env, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 11, r.stdout + r.stderr  # 10 + the agent's index
     assert "[stack] agent_1_policy: configure failed (its log says why); stopping the stack" in r.stdout

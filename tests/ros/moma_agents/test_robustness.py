@@ -241,7 +241,7 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
     env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
     env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
-    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", "--bundle", str(path)],
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", str(path)],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines, victim = [], None
     try:
@@ -279,7 +279,7 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
 def test_stack_launcher_stops_every_node_when_signalled(actor_and_bundle, sig):
     _, path = actor_and_bundle
     env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
-    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", "--bundle", str(path)],
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", str(path)],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     pids = []
     try:
@@ -323,7 +323,7 @@ def test_a_killed_stack_takes_its_nodes_with_it(actor_and_bundle):
     _, path = actor_and_bundle
     env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
            "PYTHONUNBUFFERED": "1"}
-    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--bundle", str(path), "--max-episode-steps", "100000"],
+    stack = subprocess.Popen([str(BIN / "moma-stack"), "up", str(path), "--max-episode-steps", "100000"],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines, pids = [], []
     try:
@@ -352,7 +352,7 @@ def test_a_killed_stack_takes_its_nodes_with_it(actor_and_bundle):
 
 # --- 4. interrupted training --------------------------------------------------------------------
 TRAIN = ["--task", "Hopper-3x1", "--steps", "2000", "--max-episode-steps", "50", "--eval-every-episodes", "3",
-         "--eval-weights", "3", "--eval-episodes", "1", "--checkpoint-every", "100", "--learning-starts", "100",
+         "--coverage-omegas", "3", "--eval-episodes", "1", "--checkpoint-every", "100", "--learning-starts", "100",
          "--batch-size", "32", "--hidden", "32", "32", "--seed", "4", "--no-progress"]
 
 

@@ -1,4 +1,4 @@
-"""Weights over the graph (issue 17): `moma-announce --weights` sends each agent its own manifest + safetensors
+"""Weights over the graph (issue 17): `moma-announce --send-weights` sends each agent its own manifest + safetensors
 on agent_<i>/policy_weights; the node verifies them like a bundle's files, switches between two steps, refuses
 bad ones (counted, old weights kept), never sees another agent's, and resumes them from its cache on restart."""
 import hashlib
@@ -23,7 +23,7 @@ def test_weights_over_the_graph_swap_each_agent_to_its_own(ros, actor_and_bundle
     procs.start("agent_1", policy_cmd(first, 1))
     bundle_of = lambda i: lis.diag.get(f"agent_{i}_policy", {}).get("bundle", "")
     lis.wait_for(lambda: bundle_of(0) and bundle_of(1), 60, "both agents up")
-    r = subprocess.run([str(BIN / "moma-announce"), str(second_bundle), "--weights", "--wait", "30"], env=procs.env,
+    r = subprocess.run([str(BIN / "moma-announce"), str(second_bundle), "--send-weights", "--wait", "30"], env=procs.env,
                        capture_output=True, text=True, timeout=90)
     assert r.returncode == 0, r.stdout + r.stderr
     manifest = json.loads((second_bundle / "manifest.json").read_text())

@@ -23,7 +23,7 @@ SHIPPED = REPO / "bundles" / "HalfCheetah-2x3"
 
 
 def start_dashboard(procs, bundle) -> str:
-    procs.start("dashboard", [str(BIN / "moma-dashboard"), "--bundle", str(bundle), "--port", "0"])
+    procs.start("dashboard", [str(BIN / "moma-dashboard"), str(bundle), "--port", "0"])
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:  # its first line names the URL (port 0: any free port)
         for line in procs.log("dashboard").splitlines():

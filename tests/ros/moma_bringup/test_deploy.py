@@ -45,9 +45,9 @@ def ros_env():
 def test_two_launchers_each_start_their_share_of_one_graph(actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
     env = ros_env()
-    host_a, log_a = launch(tmp_path, "host_a", env, "--bundle", path, "--only", "sim", "--episodes", 1,
+    host_a, log_a = launch(tmp_path, "host_a", env, path, "--only", "sim", "--episodes", 1,
                            "--max-episode-steps", 30)
-    host_b, log_b = launch(tmp_path, "host_b", env, "--bundle", path, "--only", "agents")
+    host_b, log_b = launch(tmp_path, "host_b", env, path, "--only", "agents")
     try:
         # the sim steps only with both agents' answers: its episode ends only if host b's agents joined it
         assert host_a.wait(timeout=120) == 0, log_a.read_text()
@@ -67,7 +67,7 @@ def test_params_file_sets_node_parameters_and_the_flags_given_override_it(actor_
     params.write_text("/moma/sim:\n  ros__parameters:\n    seed: 7\n    max_episode_steps: 40\n    episodes: 2\n"
                       "/moma/agent_1_policy:\n  ros__parameters:\n    stale_periods: 80\n")
     env = ros_env()
-    stack, log = launch(tmp_path, "stack", env, "--bundle", path, "--params-file", params, "--seed", 3)
+    stack, log = launch(tmp_path, "stack", env, path, "--params-file", params, "--seed", 3)
     try:
         assert stack.wait(timeout=120) == 0, log.read_text()
         text = log.read_text()
@@ -88,7 +88,7 @@ def test_only_and_params_file_refuse_bad_input_with_one_line(actor_and_bundle, t
                          (["--params-file", tmp_path / "list.yaml"], "expected node names"),
                          (["--params-file", tmp_path / "broken.yaml"], "--params-file"),
                          (["--task", "Hopper-3x1"], "was trained for 'HalfCheetah-2x3'")]:
-        r = subprocess.run([str(BIN / "moma-stack"), "up", "--bundle", str(path), *map(str, args)], env=ros_env(),
+        r = subprocess.run([str(BIN / "moma-stack"), "up", str(path), *map(str, args)], env=ros_env(),
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
         assert "[stack] started" not in r.stdout

@@ -92,7 +92,7 @@ def test_moma_stack_checks_preference_against_the_bundle_before_starting_anythin
     env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     for bad, reason in ((["-0.5", "1.5"], "has negative values"), (["0.2", "0.3", "0.5"], "has 3 values, expected 2"),
                         (["0.8", "0.8"], "sums to 1.6, not 1")):
-        r = subprocess.run([str(BIN / "moma-stack"), "up", "--bundle", str(SHIPPED), "--preference", *bad],
+        r = subprocess.run([str(BIN / "moma-stack"), "up", str(SHIPPED), "--omega", *bad],
                            capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
         assert r.returncode == 2, r.stdout + r.stderr
         assert r.stderr.startswith("moma-stack: error: --preference: ") and reason in r.stderr, r.stderr

@@ -35,7 +35,7 @@ def test_omega_from_a_second_shell_reaches_every_agent_with_the_stacks_defaults(
     env = plain_shell_env()
     log = tmp_path / "stack.log"
     with open(log, "w") as out:  # shell 1
-        stack = subprocess.Popen(["moma-stack", "up", "--task", "HalfCheetah-2x3", "--bundle",
+        stack = subprocess.Popen(["moma-stack", "up", "--task", "HalfCheetah-2x3",
                                   str(REPO / "bundles" / "HalfCheetah-2x3"), "--mode", "lockstep",
                                   "--max-episode-steps", "1000000"], env=env, stdout=out, stderr=subprocess.STDOUT,
                                  cwd=tmp_path, start_new_session=True)

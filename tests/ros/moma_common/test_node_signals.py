@@ -36,7 +36,7 @@ def test_serving_nodes_stop_cleanly_with_exit_0_and_waiting_tools_with_128_plus_
     hold = procs.start("hold", [str(BIN / "moma-pref"), "0.3", "0.7", "--hold", "--wait", "60"])
     wait_for_file(log("hold"), "holding (Ctrl-C to stop)", 60, hold)
     record = procs.start("record", [PY, "-m", "moma_bringup.record", "--out", str(tmp_path / "r.mcap")])
-    dashboard = procs.start("dashboard", [PY, "-m", "moma_bringup.dashboard", "--bundle", str(bundle), "--port", "0"])
+    dashboard = procs.start("dashboard", [PY, "-m", "moma_bringup.dashboard", str(bundle), "--port", "0"])
     # nothing on this namespace: they wait (for subscribers) until signalled
     pref = procs.start("pref", [str(BIN / "moma-pref"), "0.5", "0.5", "--namespace", "/nobody", "--wait", "120"])
     announce = procs.start("announce", [str(BIN / "moma-announce"), str(bundle), "--namespace", "/nobody", "--wait",

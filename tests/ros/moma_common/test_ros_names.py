@@ -30,7 +30,7 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
     try:
         # realtime (20 Hz): two lockstep stacks stepping flat out beside this process's three listeners starved
         # them on 2 cores (a wait for 50 steps took 26 s of its 30), and nothing here is about lockstep
-        procs.start("stack1", [str(BIN / "moma-stack"), "up", "--bundle", str(path), "--namespace", "/robot1",
+        procs.start("stack1", [str(BIN / "moma-stack"), "up", str(path), "--namespace", "/robot1",
                                "--max-episode-steps", "100000", "--mode", "realtime"])
         sim, agents = robot_cmds(path, "/robot2")
         procs.start("sim2", sim)

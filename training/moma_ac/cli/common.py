@@ -9,6 +9,7 @@ import sys
 import textwrap
 from typing import Callable
 
+from moma_ac.util.cli_args import add_option, task_help
 from moma_ac.util.errors import MomaError, one_line_warnings
 
 
@@ -27,22 +28,34 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
+# flags named after what they are where the field's name says less (config.json keeps the field names); the
+# field's own flag stays as a deprecated alias (moma_ac.util.cli_args)
+FLAG_NAMES = {"eval_weights": "--coverage-omegas", "utility_weights": "--eum-omegas"}
+
+
 def add_dataclass_flags(parser: argparse.ArgumentParser, cls, skip=(), defaults_none: bool = False) -> None:
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
-        flag = "--" + f.name.replace("_", "-")
+        own = "--" + f.name.replace("_", "-")
+        flag = FLAG_NAMES.get(f.name, own)
+        old = (own,) if flag != own else ()
         default = f.default
         kind = type(default)
-        help_ = f"{docs.get(f.name, '')} (default: {default})"
+        if f.name == "task":
+            from moma_ac.core.testbed import TASKS  # here: the other CLIs' --help need no gymnasium import
+            doc = task_help(TASKS)
+        else:
+            doc = docs.get(f.name, "")
+        help_ = f"{doc} (default: {default})"
         dflt = None if defaults_none else default
         if kind is tuple:
-            parser.add_argument(flag, type=int, nargs="+", default=dflt, help=help_)
+            add_option(parser, flag, *old, dest=f.name, type=int, nargs="+", default=dflt, help=help_)
         elif kind is bool:  # --flag / --no-flag (type=bool would read "False" as True)
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=dflt, help=help_)
         else:
-            parser.add_argument(flag, type=kind, default=dflt, help=help_)
+            add_option(parser, flag, *old, dest=f.name, type=kind, default=dflt, help=help_)
 
 
 def algo_overrides(args: argparse.Namespace, config_cls) -> dict:

@@ -16,20 +16,22 @@ from moma_ac.util.io import atomic_write_json, ensure_writable_dir
 from moma_ac.util.plotting import plot_front
 from moma_ac.core.training import actor_policy
 from moma_ac.cli.common import run_cli
+from moma_ac.util.cli_args import HelpFormatter, add_option
 from moma_ac.core.runs import load_run_actor
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-eval", description=__doc__,
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("target", help="run directory (moma-train --out) or bundle directory (moma-export --out)")
+                                formatter_class=HelpFormatter)
+    p.add_argument("target", metavar="RUN_OR_BUNDLE", help="run directory (moma-train --out) or bundle directory (moma-export --out)")
     p.add_argument("--protocol", choices=tuple(PROTOCOLS), default="report", help="report: the recorded figures "
                    "(100 + 50 equally spaced omegas, starts 10000+, 5 episodes), never a choice; select: for every "
                    "choice (other starts and omegas); heldout: the 50-omega grid's midpoints, fresh starts, 10 "
                    "episodes (docs/training.md, *Protocols*)")
-    p.add_argument("--weights", type=int, default=None, help="omegas of the coverage set (default: the protocol's, 100)")
-    p.add_argument("--utility-weights", type=int, default=None, help="omegas of the paper's EUM (default: the "
-                   "protocol's, 50)")
+    add_option(p, "--coverage-omegas", "--weights", dest="weights", type=int, default=None, metavar="N",
+               help="omegas of the coverage set (default: the protocol's, 100)")
+    add_option(p, "--eum-omegas", "--utility-weights", dest="utility_weights", type=int, default=None, metavar="N",
+               help="omegas of the paper's EUM (default: the protocol's, 50)")
     p.add_argument("--episodes", type=int, default=None, help="deterministic episodes per omega (default: the "
                    "protocol's)")
     p.add_argument("--seed", type=int, default=None, help="episode e starts from reset(seed + e) (default: the "

@@ -1,4 +1,6 @@
-"""moma-export: turn a training run's checkpoint into a policy bundle."""
+"""moma-export: turn a training run's checkpoint into a policy bundle, or add ONNX files to a bundle
+(`moma-export BUNDLE --onnx`: agent_<i>.onnx written beside its weights and listed in its manifest; the weights
+and the recorded figures stay as they are)."""
 from __future__ import annotations
 
 import argparse
@@ -7,12 +9,14 @@ from pathlib import Path
 from moma_ac.core.metrics import NAMES, derived_metrics, summary_line
 from moma_ac.core.runs import export_target, load_run_actor, write_bundle_evaluation
 from moma_ac.deploy import bundle
+from moma_ac.util.errors import MomaError
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-export", description=__doc__)
-    p.add_argument("run", help="run directory written by moma-train")
-    p.add_argument("--out", required=True, help="bundle directory to write: a new or empty directory (RUN/bundle too), "
+    p.add_argument("run", metavar="RUN_OR_BUNDLE", help="run directory written by moma-train, or a bundle (with "
+                   "--onnx only)")
+    p.add_argument("--out", help="(runs) ""bundle directory to write: a new or empty directory (RUN/bundle too), "
                    "or with --force a previous bundle, replaced atomically; never a file, a directory of other files, "
                    "a run directory or one holding the run (refused before anything is written)")
     p.add_argument("--force", action="store_true", help="replace the previous bundle at --out (only a bundle: a "
@@ -25,6 +29,10 @@ def main(argv=None) -> int:
                    help="also write agent_<i>.onnx per agent (inputs obs [B, obs_dim], omega [B, d]; output action "
                         "[B, act_dim]), listed in the manifest with their sha256")
     args = p.parse_args(argv)
+    if bundle.is_bundle(Path(args.run)):
+        return add_onnx(args)
+    if args.out is None:
+        p.error("the following arguments are required: --out (for a run)")
     export_target(Path(args.run), Path(args.out), force=args.force)  # refused before anything is read or written
     actor, spec, cfg, state = load_run_actor(Path(args.run))
     last = derived_metrics(state["rows"][-1]) if state.get("rows") else {}
@@ -71,6 +79,20 @@ def main(argv=None) -> int:
         files = export_bundle(out)
         print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']})")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
+    return 0
+
+
+def add_onnx(args) -> int:
+    """`moma-export BUNDLE --onnx`: the bundle verified, then its ONNX files written into it."""
+    if not args.onnx or args.out or args.evaluate or args.force:
+        raise MomaError(f"{args.run} is a bundle: moma-export BUNDLE takes --onnx only (it writes agent_<i>.onnx into "
+                        "the bundle); --out, --evaluate and --force are for exporting a run")
+    from moma_ac.core.onnx_export import export_bundle
+    manifest = bundle.read_manifest(args.run)
+    for i in range(len(manifest["agents"])):
+        bundle.load_agent(args.run, i)  # every agent's weights verified before anything is written
+    files = export_bundle(args.run)
+    print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']}) written into {args.run}")
     return 0
 
 

@@ -5,20 +5,14 @@ import argparse
 
 from moma_ac.util.errors import MomaError
 from moma_ac.cli.common import run_cli
-
-
-def parse_omega(text: str) -> list[float]:
-    try:
-        return [float(x) for x in text.split(",")]
-    except ValueError:
-        raise MomaError(f"--omega {text!r}: expected comma-separated numbers such as 1,0") from None
+from moma_ac.util.cli_args import HelpFormatter, add_omega
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-render", description=__doc__,
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("bundle", help="bundle directory (moma-export --out)")
-    p.add_argument("--omega", action="append", type=parse_omega, help="a preference, repeatable (default: the two extremes)")
+    add_omega(p, "a preference, repeatable: --omega 1 0 --omega 0 1 (default: the two extremes)", repeat=True)
     p.add_argument("--steps", type=int, default=200, help="control steps per panel")
     p.add_argument("--width", type=int, default=320, help="panel width in pixels")
     p.add_argument("--height", type=int, default=240, help="panel height in pixels")

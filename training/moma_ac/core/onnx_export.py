@@ -41,12 +41,16 @@ class AgentGraph(torch.nn.Module):
 def export_agent(policy: bundles.AgentPolicy, path: Path) -> bytes:
     """agent_<i>.onnx of one loaded agent; returns the file's bytes (written atomically)."""
     import io
+    import warnings
 
     graph = AgentGraph(policy).eval()
     obs = torch.zeros(2, policy.spec.obs_dim)
     omega = torch.full((2, policy.omega_dim), 1.0 / policy.omega_dim)
     buf = io.BytesIO()
-    with torch.no_grad():
+    # the exporter warns that it cannot fold the obs padding's Slice: harmless (onnxruntime runs it), and a
+    # three-line traceback-like warning per agent read as a failure
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Constant folding", category=UserWarning)
         torch.onnx.export(graph, (obs, omega), buf, input_names=list(INPUTS), output_names=[OUTPUT],
                           dynamic_axes={"obs": {0: "batch"}, "omega": {0: "batch"}, "action": {0: "batch"}},
                           opset_version=OPSET, dynamo=False)

@@ -1,6 +1,6 @@
 """moma-dashboard: a local web page over a running stack.
 
-    moma-dashboard --bundle B [--namespace /moma] [--port 8080] [--bind 127.0.0.1] [--allow-origin URL ...]
+    moma-dashboard BUNDLE [--namespace /moma] [--port 8080] [--bind 127.0.0.1] [--allow-origin URL ...]
 
 The page shows the bundle's offline front (every evaluated omega's return, the front highlighted) with the
 live episode's running return and the last episodes' returns on it, the omega each agent acts with (read
@@ -36,6 +36,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
 from std_msgs.msg import Float32MultiArray, String
 
 from moma_ac.deploy import bundle as bundles
+from moma_ac.util.cli_args import add_bundle, bundle_of
 from moma_ac.util.errors import MomaError
 from moma_common import graph
 from moma_interfaces.msg import AgentAction, ObjectiveVector
@@ -229,13 +230,14 @@ def local_names(bind: str, port: int, allow: list[str]) -> tuple[set[str], set[s
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-dashboard", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--bundle", required=True, help="the bundle the stack runs (its front and objectives)")
-    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
+    add_bundle(p, "the bundle the stack runs (its front and objectives)")
+    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE, help="ROS namespace of the stack (moma-stack up --namespace)")
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on (default: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="0 = any free port (printed)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="also accept requests for/from this origin (e.g. http://robot.local:8080); repeatable")
     args = p.parse_args(argv)
+    bundle_of(p, args)
     try:
         manifest = bundles.read_manifest(args.bundle)
         offline = offline_front(args.bundle, manifest)

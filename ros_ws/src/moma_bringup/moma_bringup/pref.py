@@ -21,6 +21,7 @@ import numpy as np
 from std_msgs.msg import Float32MultiArray, String
 
 from moma_ac.deploy.omega import validate
+from moma_ac.util.cli_args import add_omega
 from moma_ac.util.errors import MomaError
 from moma_common import graph
 
@@ -30,15 +31,15 @@ REFUSED, UNREACHED = 2, 1
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-pref", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("weights", type=float, nargs="+")
-    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
+    add_omega(p, "the omega to act with", flag="omega", positional=True)
+    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE, help="ROS namespace of the stack (moma-stack up --namespace)")
     p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for the sim, then for its verdict")
     p.add_argument("--expect", type=int, default=1, help="wait until this many subscribers are matched")
     p.add_argument("--hold", action="store_true", help="once accepted, stay up (Ctrl-C to stop) so late joiners get it")
     p.add_argument("--ramp", type=float, metavar="SECONDS", help="move there linearly from the active omega")
     p.add_argument("--rate", type=float, default=20.0, help="--ramp: omega steps per second (default 20)")
     args = p.parse_args(argv)
-    w = np.asarray(args.weights, dtype=np.float64)
+    w = np.asarray(args.omega, dtype=np.float64)
     try:
         validate(w, w.size)  # the rule but for the number of objectives, which the sim's task decides
     except MomaError as e:

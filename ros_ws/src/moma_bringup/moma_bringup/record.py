@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-record", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="MCAP file to write")
-    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
+    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE, help="ROS namespace of the stack (moma-stack up --namespace)")
     p.add_argument("--duration", type=float, default=0.0, help="seconds to record (0 = until Ctrl-C / SIGTERM)")
     args = p.parse_args(argv)
     out = Path(args.out)

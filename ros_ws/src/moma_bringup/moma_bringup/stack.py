@@ -21,10 +21,12 @@ import sys
 import threading
 import time
 
+import moma_ac
 from moma_ac.deploy import bundle as bundles
 from moma_ac.deploy.omega import validate
 from moma_ac.util import stop as stopping  # (stop() is this module's: stopping the nodes)
 from moma_ac.util.child_process import dies_with_this_process
+from moma_ac.util.cli_args import add_bundle, add_omega, bundle_of, task_help
 from moma_ac.util.errors import MomaError
 from moma_bringup import defaults
 from moma_bringup.lifecycle import Driver
@@ -127,7 +129,7 @@ def up(args) -> int:
         try:
             validate(args.preference, int(manifest["omega_dim"]))
         except MomaError as e:
-            raise MomaError(f"--preference: {e}; the bundle's objectives: {', '.join(manifest['objectives'])}") from None
+            raise MomaError(f"--omega: {e}; the bundle's objectives: {', '.join(manifest['objectives'])}") from None
     if args.params_file:
         check_params_file(args.params_file)
     cmds = commands(args, len(manifest["agents"]), task)
@@ -257,24 +259,28 @@ def main(argv=None) -> int:
     u = sub.add_parser("up", help="start sim + one policy process per agent")
     d = defaults.SIM
     dflt = lambda k: f"(default: the params file's, else {d[k]})"
-    u.add_argument("--task", help="default: the bundle's task")
-    u.add_argument("--bundle", required=True)
-    u.add_argument("--mode", choices=["lockstep", "realtime"], help=dflt("mode"))
-    u.add_argument("--seed", type=int, help=dflt("seed"))
+    add_bundle(u, "the policy bundle every agent runs (moma-export --out); its manifest says how many agents")
+    u.add_argument("--task", help=task_help(moma_ac.TASKS, external=False) + " (default: the bundle's task)")
+    u.add_argument("--mode", choices=["lockstep", "realtime"], help="lockstep: the sim waits for every agent's "
+                   "answer; realtime: it steps at the control rate with the answers there " + dflt("mode"))
+    u.add_argument("--seed", type=int, help="episode k resets with seed + k " + dflt("seed"))
     u.add_argument("--episodes", type=int, help="0 = forever " + dflt("episodes"))
-    u.add_argument("--action-timeout", type=float, help=dflt("action_timeout"))
-    u.add_argument("--realtime-factor", type=float, help=dflt("realtime_factor"))
-    u.add_argument("--max-episode-steps", type=int, help=dflt("max_episode_steps"))
+    u.add_argument("--action-timeout", type=float, help="seconds an agent's answer may take (docs/ros.md, "
+                   "*Deadlines*) " + dflt("action_timeout"))
+    u.add_argument("--realtime-factor", type=float, help="realtime: the control rate x this " + dflt("realtime_factor"))
+    u.add_argument("--max-episode-steps", type=int, help="episode length (truncation) " + dflt("max_episode_steps"))
     u.add_argument("--only", metavar="PART", help="start only this host's share: sim, agents, agent:I,J "
                    "(';' joins: 'sim;agent:0'); default: everything")
     u.add_argument("--params-file", metavar="YAML", help="ROS 2 parameters file for every node it starts "
                    "(`ros2 param dump` format); the flags given override it")
-    u.add_argument("--namespace", default=defaults.NAMESPACE)
-    u.add_argument("--preference", type=float, nargs="+", help="initial omega of the sim and every agent: one value "
-                   "per objective, >= 0, summing to 1 (checked against the bundle before anything starts)")
+    u.add_argument("--namespace", default=defaults.NAMESPACE, help="ROS namespace of every node (two stacks on one "
+                   "domain need two namespaces)")
+    add_omega(u, "initial omega of the sim and every agent, checked against the bundle before anything starts",
+              "--preference", dest="preference")
     u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
                    "unpause: the /<ns>/sim/pause service or `ros2 param set /<ns>/sim paused false`)")
     args = p.parse_args(argv)
+    bundle_of(u, args)
     try:
         return up(args)
     except MomaError as e:

@@ -1,6 +1,6 @@
 """announce_bundle BUNDLE: verify a bundle and announce it on policy_bundle (running agents hot-swap).
 
---weights sends each agent its own weights instead, over the graph (agent_<i>/policy_weights): for policy
+--send-weights sends each agent its own weights instead, over the graph (agent_<i>/policy_weights): for policy
 nodes on hosts that do not share this filesystem. Exit codes: 0 = every subscriber acknowledged; 1 = too few
 subscribers or acknowledgements; 2 = a bad bundle; 130 / 143 = stopped by SIGINT / SIGTERM."""
 from __future__ import annotations
@@ -13,18 +13,19 @@ from std_msgs.msg import String
 
 from moma_ac.deploy import bundle as bundles
 from moma_ac.util import stop
+from moma_ac.util.cli_args import add_option
 from moma_ac.util.errors import MomaError
 from moma_common import graph
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-announce", description=__doc__)
-    p.add_argument("bundle")
-    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE)
+    p.add_argument("bundle", metavar="BUNDLE", help="the bundle to switch the team to (moma-export --out)")
+    p.add_argument("--namespace", default=graph.DEFAULT_NAMESPACE, help="ROS namespace of the stack (moma-stack up --namespace)")
     p.add_argument("--wait", type=float, default=5.0, help="seconds to wait for subscribers to acknowledge")
     p.add_argument("--expect", type=int, default=1, help="wait until this many subscribers are matched "
-                   "(--weights: on each agent's topic; default 1, the agent)")
-    p.add_argument("--weights", action="store_true", help="send each agent its manifest + safetensors file over "
+                   "(--send-weights: on each agent's topic; default 1, the agent)")
+    add_option(p, "--send-weights", "--weights", action="store_true", help="send each agent its manifest + safetensors file over "
                    "the graph instead of the bundle's path")
     args = p.parse_args(argv)
     try:
@@ -37,7 +38,7 @@ def main(argv=None) -> int:
     path = Path(args.bundle).resolve()
     stop.install()  # SIGINT and SIGTERM alike: one line, exit 130 / 143 (nothing announced is half sent)
     try:
-        return send_weights(args, path) if args.weights else announce(args, path)
+        return send_weights(args, path) if args.send_weights else announce(args, path)
     except KeyboardInterrupt as e:
         e = stop.as_interrupted(e)
         print(f"moma-announce: interrupted by {stop.signal_name(e.signum)}", file=sys.stderr)
