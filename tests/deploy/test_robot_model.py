@@ -175,3 +175,25 @@ def test_rpy_of_a_quaternion_gives_its_rotation_at_gimbal_lock_too():
         q = q / np.linalg.norm(q)
         np.testing.assert_allclose(rpy_matrix(*robot_model.quat_to_rpy(q)), homogeneous((0, 0, 0), q)[:3, :3],
                                    atol=1e-9)
+
+
+@pytest.mark.parametrize("task", ["HalfCheetah-2x3", "Hopper-3x1"])
+def test_after_a_step_mujocos_poses_are_those_of_the_state_returned(task):
+    """mj_step leaves xpos & co. at its last substep's start; the testbed brings them to the returned qpos, so
+    what the sim puts on TF (link_poses) is the URDF's kinematics at the joint positions it publishes."""
+    env = testbed.make(task)
+    robot = robot_model.for_env(env)
+    urdf = parse(robot)
+    model, data = env.gym_env.unwrapped.model, env.gym_env.unwrapped.data
+    env.reset_arrays(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        env.step_arrays(rng.uniform(-1, 1, (env.spec.n_agents, env.spec.act_dim)))
+        pos, quat = robot.link_poses(data)
+        urdf.update_cfg({j: data.qpos[model.joint(j).qposadr[0]] for j in urdf.actuated_joint_names})
+        slide = (data.qpos[:2] - model.qpos0[:2]) @ np.array([[1, 0, 0], [0, 0, 1]])  # MuJoCo: from the ref
+        base = homogeneous(model.body_pos[1] + slide, quat[0])
+        np.testing.assert_allclose(base[:3, 3], pos[0], atol=1e-12)  # the root body at rootx, rootz
+        for k, name in enumerate(robot.link_names):
+            np.testing.assert_allclose(base @ urdf.get_transform(name, "base_link"), homogeneous(pos[k], quat[k]),
+                                       atol=1e-9)

@@ -138,6 +138,8 @@ class MomaEnv(ParallelEnv):
         # step_arrays steps the MO-Gymnasium env itself and keeps the time limit (spec.max_episode_steps)
         # here: its TimeLimit and OrderEnforcing wrappers cost about a fifth of an env step in Python
         self._core = gym_env.unwrapped
+        import mujoco
+        self._kinematics = mujoco.mj_kinematics
         self._was_reset = False
         self.task_id = task_id
         self._seed = seed
@@ -230,6 +232,9 @@ class MomaEnv(ParallelEnv):
             self._global_action[idx] = actions[i, : len(idx)]
         np.clip(self._global_action, -1.0, 1.0, out=self._global_action)
         _, reward, terminated, _, _ = self._core.step(self._global_action)
+        # mj_step leaves MuJoCo's poses (xpos, xanchor, geom_xpos) at its last substep's start: bring them to the
+        # state returned, which the sim's TF, markers and the URDF's kinematics describe (1.5 us; dynamics unchanged)
+        self._kinematics(self._core.model, self._data)
         self.episode_steps += 1
         truncated = self.episode_steps >= self.spec.max_episode_steps  # gymnasium's TimeLimit rule
         if terminated or truncated:

@@ -30,6 +30,7 @@ from moma_ac.util.cli_args import add_bundle, add_omega, bundle_of, task_help
 from moma_ac.util.errors import MomaError
 from moma_bringup import defaults
 from moma_bringup.lifecycle import Driver
+from moma_bringup.nodes import stack_nodes
 from moma_common import graph
 
 
@@ -47,13 +48,16 @@ def ros_args(params: dict, node_name: str | None = None, namespace: str | None =
     for k, v in params.items():
         if isinstance(v, bool):
             v = str(v).lower()
+        elif v == "":
+            v = "''"  # YAML's empty string (rcl refuses `name:=` with nothing after it)
         elif isinstance(v, (list, tuple)):
             v = "[" + ",".join(str(float(x)) for x in v) + "]"
         out += ["-p", f"{k}:={v}"]
     return out
 
 
-SIM_FLAGS = ("seed", "mode", "action_timeout", "episodes", "realtime_factor", "max_episode_steps")
+SIM_FLAGS = ("seed", "mode", "action_timeout", "control_qos", "episodes", "realtime_factor", "max_episode_steps",
+             "frame_prefix", "publish_clock")
 
 
 def parse_only(spec: str | None, n_agents: int) -> tuple[bool, list[int]]:
@@ -81,25 +85,23 @@ def parse_only(spec: str | None, n_agents: int) -> tuple[bool, list[int]]:
 
 
 def commands(args, n_agents: int, task: str) -> list[tuple[str, list[str]]]:
-    py = sys.executable
+    """(label, command line) of each node this host starts: moma_bringup.nodes' list, as `python -m` processes."""
     start_sim, agents = parse_only(args.only, n_agents)
     pf = os.path.abspath(args.params_file) if args.params_file else None
     # only the flags given: the rest is the node's default or the params file's
-    sim = {"task": task, **{k: getattr(args, k) for k in SIM_FLAGS if getattr(args, k) is not None}}
+    sim = {k: getattr(args, k) for k in SIM_FLAGS if getattr(args, k) is not None}
     if args.paused:
         sim["paused"] = True
-    if args.preference:  # the sim owns omega; the agents start with it too, so their first answers carry it
-        sim["preference"] = args.preference
-    cmds = [("sim", [py, "-m", "moma_sim.sim_node", *ros_args(sim, graph.SIM_NODE, args.namespace, pf)])] \
-        if start_sim else []
-    for i in agents:
-        # managed nodes: the launcher configures and activates them (bring_up), not they themselves
-        params = {"bundle": os.path.abspath(args.bundle), "agent": i, "task": task, "autostart": False}
-        if args.preference:
-            params["initial_preference"] = args.preference
-        cmds.append((f"agent_{i}", [py, "-m", "moma_agents.policy_node",
-                                    *ros_args(params, graph.policy_node_name(i), args.namespace, pf)]))
-    return cmds
+    agent_params = {}
+    # the sim's observation / action QoS where this launcher knows the sim's mode (a params file may set it:
+    # then the agents' default, which matches a sim of either kind)
+    mode = args.mode or (None if pf else defaults.SIM["mode"])
+    if mode or args.control_qos:
+        agent_params["control_qos"] = graph.control_reliability(mode, args.control_qos or "")
+    specs = stack_nodes(args.bundle, task, args.namespace, sim=sim if start_sim else None, agents=agents,
+                        agent_params=agent_params, preference=args.preference, managed=True)  # bring_up drives them
+    return [(s.label, [sys.executable, "-m", s.module, *ros_args(s.parameters, s.name, s.namespace, pf)])
+            for s in specs]
 
 
 def check_params_file(path: str) -> None:
@@ -267,6 +269,8 @@ def main(argv=None) -> int:
     u.add_argument("--episodes", type=int, help="0 = forever " + dflt("episodes"))
     u.add_argument("--action-timeout", type=float, help="seconds an agent's answer may take (docs/ros.md, "
                    "*Deadlines*) " + dflt("action_timeout"))
+    u.add_argument("--control-qos", choices=graph.CONTROL_QOS, help="observations and actions: best_effort (depth 1) "
+                   "or reliable (default: the mode's: reliable in lockstep, best_effort in realtime)")
     u.add_argument("--realtime-factor", type=float, help="realtime: the control rate x this " + dflt("realtime_factor"))
     u.add_argument("--max-episode-steps", type=int, help="episode length (truncation) " + dflt("max_episode_steps"))
     u.add_argument("--only", metavar="PART", help="start only this host's share: sim, agents, agent:I,J "
@@ -277,6 +281,12 @@ def main(argv=None) -> int:
                    "domain need two namespaces)")
     add_omega(u, "initial omega of the sim and every agent, checked against the bundle before anything starts",
               "--preference", dest="preference")
+    u.add_argument("--frame-prefix", help="prefix of the sim's TF frames (default: the namespace and a slash, robot2/ "
+                   "for /robot2; none in /moma)")
+    u.add_argument("--publish-clock", dest="publish_clock", action="store_true", default=None,
+                   help="the sim publishes /clock (the default)")
+    u.add_argument("--no-clock", dest="publish_clock", action="store_false", help="the sim does not publish /clock: "
+                   "for every stack but one on a domain (two sources make /clock jump backwards)")
     u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
                    "unpause: the /<ns>/sim/pause service or `ros2 param set /<ns>/sim paused false`)")
     args = p.parse_args(argv)

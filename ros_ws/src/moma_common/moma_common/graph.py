@@ -26,16 +26,35 @@ def status_name(node, part: str = "") -> str:
 # history, and the lockstep stack steps hundreds of times a second: with 10 a 13-answer gap was lost for good
 LOCKSTEP = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-# realtime observations: only the newest matters (sensor-style depth 1); reliable, so that it still matches
-# the agents' reliable subscriptions (a best-effort writer matches no reliable reader)
-NEWEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                    durability=DurabilityPolicy.VOLATILE)
+# realtime control (observations and actions), as control stacks run it: best effort, depth 1. Only the newest
+# sample matters, and a retransmitted one would arrive after its tick (a best-effort writer matches only
+# best-effort readers; a best-effort reader matches writers of both kinds)
+CONTROL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     durability=DurabilityPolicy.VOLATILE)
+CONTROL_QOS = ("best_effort", "reliable")  # the control_qos parameter's values ('' = the mode's)
+
+
+def control_reliability(mode: str, choice: str = "") -> str:
+    """The observations' and actions' reliability: `choice` if given, else the mode's: reliable in lockstep (every
+    answer counts, the run is deterministic), best_effort in realtime. ValueError for anything else."""
+    if choice and choice not in CONTROL_QOS:
+        raise ValueError(f"control_qos must be {' or '.join(CONTROL_QOS)} ('' = the mode's), got {choice!r}")
+    return choice or ("reliable" if mode == "lockstep" else "best_effort")
+
+
+def control_profile(reliability: str, depth: int = 1) -> QoSProfile:
+    """The observation / action QoS: volatile, keep-last `depth`; best_effort or reliable (`reliable` with
+    depth LOCKSTEP.depth is LOCKSTEP)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, durability=DurabilityPolicy.VOLATILE,
+                      reliability=ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT)
 # preference / policy_bundle: the last value is kept for late-joining nodes
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# the owner's (sim's) subscription to `preference`: volatile, so that every publisher matches (`ros2 topic
-# pub`, rqt and Foxglove publish volatile by default; moma-pref latched)
-PREFERENCE_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+# the owner's (sim's) subscription to `preference`: best effort and volatile, so that every publisher matches,
+# reliable or best effort, volatile or transient_local (`ros2 topic pub` and rqt publish reliable volatile, a
+# control stack best effort, moma-pref latched). A sample can then be lost (e.g. sent before this reader matched
+# its writer): moma-pref sends a request again, with its id, until the verdict comes (the sim judges an id once)
+PREFERENCE_IN = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.BEST_EFFORT,
                            durability=DurabilityPolicy.VOLATILE)
 # the owner's verdicts on preference requests: reliable, the last 10 kept (transient_local) for readers that join
 # late; a tool waiting for its own verdict matches by request id (preference_request)
@@ -176,7 +195,22 @@ def publish_latched_each(msg_type, items, expect: int = 1, wait: float = 5.0) ->
         rclpy.try_shutdown()
 
 
-WORLD_FRAME = "odom"  # MuJoCo's world frame: fixed and inertial, REP-105's odom
+# frames (REP 105): `world` is MuJoCo's world frame, the ground truth; `odom` is fixed to it by the identity (a
+# simulator's odometry does not drift: the sim publishes world -> odom on /tf_static), then odom -> base_link
+WORLD_FRAME = "world"
+ODOM_FRAME = "odom"
+# /tf and /tf_static as tf2_ros's broadcasters offer them: /tf reliable depth 100, /tf_static latched
+TF = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                durability=DurabilityPolicy.VOLATILE)
+TF_STATIC = LATCHED
+
+
+def frame_prefix(namespace: str) -> str:
+    """The TF frame prefix of a stack in `namespace`: '' in the default namespace (/moma), else the namespace
+    without its leading slash and with a trailing one (/robot2 -> robot2/), so that stacks side by side on one
+    /tf have disjoint trees."""
+    ns = namespace.strip("/")
+    return "" if not ns or "/" + ns == DEFAULT_NAMESPACE else ns + "/"
 
 
 def marker(k: int, shape, frame_id: str = WORLD_FRAME):
@@ -190,3 +224,20 @@ def marker(k: int, shape, frame_id: str = WORLD_FRAME):
     m.color.r, m.color.g, m.color.b, m.color.a = (float(v) for v in shape.rgba)
     m.text = shape.name
     return m
+
+
+def transform(parent: str, child: str, xyz=(0.0, 0.0, 0.0), quat=(1.0, 0.0, 0.0, 0.0)):
+    """A geometry_msgs/TransformStamped parent -> child (quat as w, x, y, z); stamp left to the publisher."""
+    from geometry_msgs.msg import TransformStamped
+
+    t = TransformStamped()
+    t.header.frame_id, t.child_frame_id = parent, child
+    set_transform(t, xyz, quat)
+    return t
+
+
+def set_transform(t, xyz, quat) -> None:
+    """Fill a TransformStamped's translation and rotation (w, x, y, z) in place (the sim's per-step refill)."""
+    tr, r = t.transform.translation, t.transform.rotation
+    tr.x, tr.y, tr.z = (float(v) for v in xyz)
+    r.w, r.x, r.y, r.z = (float(v) for v in quat)

@@ -4,9 +4,10 @@ lockstep: publish every agent's observation (moma_interfaces/AgentObservation: s
 process's run id, so that agents tell a restarted sim's stamps from a dead one's late messages), wait until each
 agent answered that stamp with the same omega (AgentAction.preference), or action_timeout (then zero torque for
 the missing agent), step.
-realtime: a timer at the control rate steps with the latest action of each agent; an action is fresh while the
-observation it answers is younger than action_timeout (wall time), else zero torque: a lagging agent's answers
-to old observations do not count as fresh. Observations then keep depth 1 (the newest is what matters).
+realtime: a timer at the control rate steps once per tick with each agent's answer held; the answer to the
+observation published at tick k is due at tick k + 1, where it is applied (action_timeout, default one period;
+moma_ac.deploy.deadline counts by ticks): an agent without an answer in time misses that tick and gets zero torque.
+Observations and actions are best effort, depth 1 there (control_qos), reliable in lockstep.
 
 The sim owns omega: parameter `preference` (set by `ros2 param set`, i.e. the SetParameters service, or
 by any publisher on `preference`, latched or volatile: `ros2 topic pub`, rqt, Foxglove, moma-pref) is
@@ -32,7 +33,6 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
-from geometry_msgs.msg import TransformStamped
 from std_msgs.msg import Float32MultiArray, String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
@@ -40,10 +40,10 @@ from visualization_msgs.msg import MarkerArray
 from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
 from std_srvs.srv import SetBool, Trigger
 
-from moma_ac.deploy import bundle as bundles, scene
+from moma_ac.deploy import bundle as bundles, deadline, robot_model, scene
 import moma_ac
 from moma_ac.util.errors import MomaError
-from moma_ac.deploy.joint_state import ObservationEncoder, preference_key, to_float64_field, validate_action
+from moma_ac.deploy.joint_state import JointStateEncoder, ObservationEncoder, preference_key, to_float64_field, validate_action
 from moma_ac.deploy.omega import validate
 from moma_common import graph
 from moma_common.diagnostics import ERROR, WARN, WINDOW_S, Counters, diagnostic_array
@@ -51,7 +51,6 @@ from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
 RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at this period
-REMEMBERED_STAMPS = 256  # realtime: answers to older observations are stale (far beyond any action_timeout)
 MISSES_ERROR = 3  # deadline misses of one agent within diagnostics.WINDOW_S that make its status ERROR
 
 
@@ -66,24 +65,39 @@ class SimNode(Node):
         self.seed = p("seed", 0, "episode k is reset with seed + k", low=0)
         self.mode = p("mode", "lockstep", "lockstep (wait for every agent's answer) or realtime (step at the "
                       "control rate with the latest answers)")
-        self.action_timeout = p("action_timeout", 0.5, "seconds: lockstep waits this long for an answer (then "
-                                "zero torque); realtime zeroes an answer older than this", low=1e-3, high=3600.0)
+        self.action_timeout = p("action_timeout", deadline.MODE_DEFAULT, "seconds an answer may take; 0 = the mode's "
+                                "default. lockstep: the wait for every answer (default 0.5 s), then zero torque; "
+                                "realtime: the answer to the observation of tick k must be there at tick k + "
+                                "ceil(action_timeout / period) (default one period: at tick k + 1, where it is "
+                                "applied), else that tick is a miss (zero torque)", low=0.0, high=3600.0)
+        self.control_qos = p("control_qos", "", "observations and actions: best_effort (depth 1) or reliable; '' = "
+                             "the mode's: reliable in lockstep, best_effort in realtime")
         self.episodes = p("episodes", 0, "episodes to run, then exit 0 (0 = forever)", low=0)
         self.realtime_factor = p("realtime_factor", 1.0, "realtime mode: control rate x this", low=1e-3, high=1e3)
         max_steps = p("max_episode_steps", 1000, "episode length (truncation)", low=1)
-        self.frame_prefix = p("frame_prefix", "", "prefix of the TF frame ids (odom, torso), as robot_state_publisher's: "
-                              "e.g. robot2/ for a second stack on one /tf")
+        self.frame_prefix = p("frame_prefix", graph.frame_prefix(self.get_namespace()), "prefix of every TF frame id "
+                              "(world, odom, base_link, the links), as robot_state_publisher's: by default '' in /moma, "
+                              "else the namespace and a slash (robot2/ in /robot2), so that stacks have disjoint trees")
+        self.publish_clock = p("publish_clock", True, "publish sim time on /clock (global); with several stacks on "
+                               "one domain let one of them publish it: two sources make /clock jump backwards")
         self.markers_hz = p("markers_hz", 30.0, "MarkerArray of the MuJoCo geoms on `markers` at most this often "
                             "(wall time; 0 = every step)", low=0.0, high=1e4)
         if self.mode not in ("lockstep", "realtime"):
             raise StartupError(f"mode must be 'lockstep' or 'realtime', got {self.mode!r}")
-        if not self.action_timeout > 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
-            raise StartupError("action_timeout and realtime_factor must be > 0, episodes >= 0, max_episode_steps >= 1")
+        if not self.action_timeout >= 0 or not self.realtime_factor > 0 or self.episodes < 0 or max_steps < 1:
+            raise StartupError("action_timeout must be >= 0 (0 = the mode's default), realtime_factor > 0, "
+                               "episodes >= 0, max_episode_steps >= 1")
+        try:
+            self.control_qos = graph.control_reliability(self.mode, self.control_qos)
+        except ValueError as e:
+            raise StartupError(str(e)) from None
         try:
             self.env = moma_ac.make_env(self.task, max_episode_steps=max_steps)
         except MomaError as e:
             raise StartupError(str(e)) from None
         self.spec = self.env.spec
+        self.period = self.spec.control_dt / self.realtime_factor  # realtime: wall seconds per tick
+        self.action_timeout = deadline.resolve_action_timeout(self.action_timeout, self.mode, self.period)
         self.encoders = [ObservationEncoder(a, *self.env.joint_addresses()) for a in self.spec.agents]
         # messages built once and refilled every step (publish serialises synchronously): no per-step
         # construction, and the constant joint names are set once
@@ -92,12 +106,13 @@ class SimNode(Node):
         self.clock_msg = ClockMsg()
         self.reward_msg = ObjectiveVector(objectives=list(self.spec.objectives))
         n, ns = self.spec.n_agents, graph.RELATIVE
-        obs_qos = graph.LOCKSTEP if self.mode == "lockstep" else graph.NEWEST
-        self.obs_pubs = [self.create_publisher(AgentObservation, graph.observation_topic(ns, i), obs_qos)
+        # lockstep keeps a history for readers that fall behind (a recorder); in realtime only the newest matters
+        control_qos = graph.control_profile(self.control_qos, graph.LOCKSTEP.depth if self.mode == "lockstep" else 1)
+        self.obs_pubs = [self.create_publisher(AgentObservation, graph.observation_topic(ns, i), control_qos)
                          for i in range(n)]
         for i in range(n):
             self.create_subscription(AgentAction, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m),
-                                     graph.LOCKSTEP)
+                                     control_qos)
         # omega's owner listens volatile: every publisher matches, latched (moma-pref) or volatile (ros2 topic
         # pub's default, rqt, Foxglove); the owner itself is what keeps omega for late joiners (active_preference)
         self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN)
@@ -105,26 +120,13 @@ class SimNode(Node):
         # its verdict on every request, accepted or refused with the reason (moma-pref and the dashboard wait for it)
         self.verdict_pub = self.create_publisher(String, graph.preference_verdict_topic(ns), graph.VERDICTS)
         self.request = ("startup", "")  # (source, request id) of the preference being set
+        # ids of the last requests: a request sent again (best effort: its sender cannot know it arrived) is judged once
+        self.request_ids = deque(maxlen=64)
         self.reward_pub = self.create_publisher(ObjectiveVector, graph.topic(ns, "reward"), graph.LOCKSTEP)
         self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)  # JSON
         self.summary_pub = self.create_publisher(EpisodeSummary, graph.topic(ns, "episode_summary"), graph.EPISODES)
-        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10)
-        # what RViz / Foxglove show without a URDF: every joint's state, and the geoms as markers in `odom`
-        self.joint_state_pub = self.create_publisher(JointState, graph.topic(ns, "joint_states"), 10)
-        qpos_adr, dof_adr = self.env.joint_addresses()
-        self.joint_names = sorted(qpos_adr, key=qpos_adr.get)
-        self._joint_q = np.array([qpos_adr[j] for j in self.joint_names])
-        self._joint_v = np.array([dof_adr[j] for j in self.joint_names])
-        self.joint_state_msg = JointState(name=self.joint_names)
-        self.scene = scene.for_env(self.env)
-        odom = self.frame_prefix + graph.WORLD_FRAME
-        self.markers_msg = MarkerArray(markers=[graph.marker(k, shape, odom) for k, shape in enumerate(self.scene.shapes)])
-        self.markers_pub = self.create_publisher(MarkerArray, graph.topic(ns, "markers"), 10)
-        self.tf_msg = TFMessage(transforms=[TransformStamped()])
-        self.tf_msg.transforms[0].header.frame_id = odom
-        self.tf_msg.transforms[0].child_frame_id = self.frame_prefix + self.scene.root_body
-        self.tf_pub = self.create_publisher(TFMessage, "/tf", 100)  # global, as every TF listener expects
-        self.markers_at = -np.inf
+        self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
+        self.setup_robot_topics(ns)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -165,9 +167,8 @@ class SimNode(Node):
         self.answered_once = [False] * n
         self.last_keys = [None] * n  # the omega (preference_key) of each agent's latest valid action
         self.actions = np.zeros((n, self.spec.act_dim))
-        # realtime: wall time at which the observation answered by each agent's latest action was published
-        self.action_time = np.full(n, -np.inf)
-        self.published = {}  # realtime: stamp -> wall time published, for the last steps
+        # realtime: which answer each agent holds and which tick it misses, counted by ticks
+        self.deadlines = deadline.Deadlines(n, deadline.deadline_periods(self.action_timeout, self.period))
         self.rate_window = (time.monotonic(), 0)
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
@@ -178,7 +179,7 @@ class SimNode(Node):
         if self.mode == "lockstep":
             self.create_timer(min(0.01, self.action_timeout / 4), self.lockstep_tick, clock=steady)
         else:
-            self.create_timer(self.spec.control_dt / self.realtime_factor, self.realtime_tick, clock=steady)
+            self.create_timer(self.period, self.realtime_tick, clock=steady)
         self.create_timer(1.0, self.publish_diagnostics, clock=steady)
         self.get_logger().info(f"{self.task}: {n} agents, mode {self.mode}, node {self.get_fully_qualified_name()}, "
                                f"seed {self.seed}")
@@ -221,13 +222,9 @@ class SimNode(Node):
         """Observation of the current step to every agent (resend: the same step asked again)."""
         if not resend:
             self.disagree_since = None
-        self.stamp_ns = int(round(self.total_steps * self.spec.control_dt * 1e9))
+        self.stamp_ns = deadline.stamp_ns(self.total_steps, self.spec.control_dt)  # observation n: n periods
         self.answers = [None] * self.spec.n_agents  # (preference key, torques) per agent for this stamp
         self.published_at = time.monotonic()
-        if self.mode == "realtime":
-            self.published[self.stamp_ns] = self.published_at
-            while len(self.published) > REMEMBERED_STAMPS:
-                del self.published[next(iter(self.published))]  # dicts keep insertion order: the oldest first
         qpos, qvel = self.env.raw_state()
         for i, encoder in enumerate(self.encoders):
             msg = self.obs_msgs[i]
@@ -235,16 +232,54 @@ class SimNode(Node):
             position, velocity = encoder.encode(qpos, qvel)
             msg.position, msg.velocity = to_float64_field(position), to_float64_field(velocity)
             self.obs_pubs[i].publish(msg)
-        graph.ns_to_stamp(self.stamp_ns, self.clock_msg.clock)
-        self.clock_pub.publish(self.clock_msg)
+        if self.clock_pub is not None:
+            graph.ns_to_stamp(self.stamp_ns, self.clock_msg.clock)
+            self.clock_pub.publish(self.clock_msg)
         if not resend:
-            self.publish_visuals(qpos, qvel)
+            self.publish_visuals()
 
-    def publish_visuals(self, qpos, qvel) -> None:
+    def setup_robot_topics(self, ns: str) -> None:
+        """The robot for RViz / Foxglove / robot_state_publisher's users: its URDF on robot_description (latched),
+        every joint's state, TF world -> odom (identity: the sim's odometry does not drift) and base_link's
+        fixed joints on /tf_static, odom -> base_link and every moving link from MuJoCo's ground truth on /tf,
+        and the geoms as markers in `world`. Frames carry frame_prefix; the URDF's names do not (as
+        robot_state_publisher's frame_prefix; RViz's RobotModel display takes it as its TF Prefix)."""
+        frame = lambda name: self.frame_prefix + name
+        self.robot = robot_model.for_env(self.env)
+        self.description_pub = self.create_publisher(String, graph.topic(ns, "robot_description"), graph.LATCHED)
+        self.description_pub.publish(String(data=self.robot.urdf()))
+        self.joint_states = JointStateEncoder(self.robot.model)
+        self.joint_state_msg = JointState(name=self.joint_states.names)
+        self.joint_state_msg.header.frame_id = frame(robot_model.BASE_LINK)
+        self.joint_state_pub = self.create_publisher(JointState, graph.topic(ns, "joint_states"), 10)
+        fixed = [j for j in self.robot.joints if j.kind == "fixed"]
+        self.moving = [j for j in self.robot.joints if j.kind != "fixed"]
+        static = [graph.transform(frame(graph.WORLD_FRAME), frame(graph.ODOM_FRAME))]  # stamp 0: valid at all times
+        static += [graph.transform(frame(j.parent), frame(j.child), j.xyz, j.quat) for j in fixed]
+        self.tf_static_pub = self.create_publisher(TFMessage, "/tf_static", graph.TF_STATIC)  # global, as tf2's
+        self.tf_static_pub.publish(TFMessage(transforms=static))
+        self.tf_msg = TFMessage(transforms=[graph.transform(frame(graph.ODOM_FRAME), frame(robot_model.BASE_LINK))]
+                                + [graph.transform(frame(j.parent), frame(j.child)) for j in self.moving])
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", graph.TF)
+        self.scene = scene.for_env(self.env)
+        world = frame(graph.WORLD_FRAME)
+        self.markers_msg = MarkerArray(markers=[graph.marker(k, shape, world) for k, shape in enumerate(self.scene.shapes)])
+        self.markers_pub = self.create_publisher(MarkerArray, graph.topic(ns, "markers"), 10)
+        self.markers_at = -np.inf
+
+    def publish_visuals(self) -> None:
+        """joint_states and TF at every step, stamped with its sim time; the markers at most markers_hz."""
+        data = self.robot.data
         js = self.joint_state_msg
         graph.ns_to_stamp(self.stamp_ns, js.header.stamp)
-        js.position, js.velocity = to_float64_field(qpos[self._joint_q]), to_float64_field(qvel[self._joint_v])
+        js.position, js.velocity, js.effort = (to_float64_field(v) for v in self.joint_states.encode(data))
         self.joint_state_pub.publish(js)
+        link_pos, link_quat = self.robot.link_poses(data)
+        rel_pos, rel_quat = self.robot.joint_transforms(data, self.moving)
+        for t, xyz, q in zip(self.tf_msg.transforms, [link_pos[0], *rel_pos], [link_quat[0], *rel_quat]):
+            graph.ns_to_stamp(self.stamp_ns, t.header.stamp)
+            graph.set_transform(t, xyz, q)
+        self.tf_pub.publish(self.tf_msg)
         now = time.monotonic()
         if self.markers_hz and now - self.markers_at < 1.0 / self.markers_hz:
             return
@@ -255,12 +290,6 @@ class SimNode(Node):
             m.pose.position.x, m.pose.position.y, m.pose.position.z = pos.tolist()
             m.pose.orientation.w, m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z = q.tolist()
         self.markers_pub.publish(self.markers_msg)
-        tf = self.tf_msg.transforms[0]
-        graph.ns_to_stamp(self.stamp_ns, tf.header.stamp)
-        (x, y, z), (qw, qx, qy, qz) = (v.tolist() for v in self.scene.root_pose())
-        tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z = x, y, z
-        tf.transform.rotation.w, tf.transform.rotation.x, tf.transform.rotation.y, tf.transform.rotation.z = qw, qx, qy, qz
-        self.tf_pub.publish(self.tf_msg)
 
     def step(self, actions: np.ndarray) -> None:
         _, reward, term, trunc = self.env.step_arrays(actions)
@@ -298,11 +327,7 @@ class SimNode(Node):
         key = tuple(msg.preference)  # float32 values as Python floats: preference_key of the agent's omega
         self.last_keys[i] = key
         if self.mode == "realtime":
-            published = self.published.get(graph.stamp_to_ns(msg.header.stamp))
-            if published is None:  # answers an observation older than the ones still remembered
-                self.counters[i].count("stale_actions")
-                return
-            self.actions[i, : len(torques)], self.action_time[i] = torques, published
+            self.on_realtime_answer(i, graph.stamp_to_ns(msg.header.stamp), torques)
             return
         if graph.stamp_to_ns(msg.header.stamp) != self.stamp_ns:
             self.counters[i].count("stale_actions")
@@ -353,13 +378,28 @@ class SimNode(Node):
         if not self.paused and waited > self.action_timeout:
             self.try_step_lockstep(timed_out=True)
 
+    def on_realtime_answer(self, i: int, stamp: int, torques) -> None:
+        """Held for the next tick (the newest answer); late (past its tick) or stale answers are counted."""
+        n = deadline.observation_of(stamp, self.spec.control_dt)
+        verdict = deadline.Deadlines.STALE if n is None else self.deadlines.answer(i, n, next_tick=self.total_steps)
+        if verdict == deadline.Deadlines.STALE:  # older than the answer held, or no observation's stamp
+            self.counters[i].count("stale_actions")
+            return
+        self.actions[i] = 0.0
+        self.actions[i, : len(torques)] = torques
+        if verdict == deadline.Deadlines.LATE:
+            self.counters[i].count("late_answers")
+        elif n == self.total_steps:  # an answer to the newest observation: its round trip
+            self.agent_round_trips[i].append(time.monotonic() - self.published_at)
+
     def realtime_tick(self) -> None:
+        """Tick k = the step from observation k: each agent's answer held, zero torque for an agent that misses."""
         if self.paused:
             return
-        stale = time.monotonic() - self.action_time > self.action_timeout
+        missed = self.deadlines.tick(self.total_steps)
         actions = self.actions.copy()
-        actions[stale] = 0.0
-        for i in np.flatnonzero(stale):
+        actions[missed] = 0.0
+        for i in np.flatnonzero(missed):
             self.counters[i].count("deadline_misses")
             self.ep_misses[i] += 1
         self.step(actions)
@@ -437,7 +477,12 @@ class SimNode(Node):
 
     def on_preference(self, msg: Float32MultiArray) -> None:
         values = [float(x) for x in msg.data]
-        self.request = ("topic", graph.request_id(msg))  # echoed in the verdict (moma-pref waits for its id)
+        rid = graph.request_id(msg)
+        if rid and rid in self.request_ids:  # sent again before its verdict reached the sender: judged already
+            return
+        if rid:
+            self.request_ids.append(rid)
+        self.request = ("topic", rid)  # echoed in the verdict (moma-pref waits for its id)
         try:
             result = self.set_parameters([Parameter("preference", Parameter.Type.DOUBLE_ARRAY, values)])[0]
         finally:
@@ -469,7 +514,10 @@ class SimNode(Node):
         for c in (self.sim_counters, *self.counters):
             c.tick()
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
-                 "mode": self.mode, "paused": self.paused}
+                 "mode": self.mode, "paused": self.paused, "action_timeout_s": round(self.action_timeout, 6),
+                 "control_qos": self.control_qos}
+        if self.mode == "realtime":
+            extra["deadline_periods"] = self.deadlines.periods
         extra.update(round_trip_ms(self.round_trips))
         extra["preference"] = self.preference
         statuses = [self.sim_counters.status(extra)]
