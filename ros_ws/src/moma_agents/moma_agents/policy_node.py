@@ -74,6 +74,9 @@ class PolicyNode(LifecycleNode):
                                 "(its file and manifest; an agent's file is well under 1 MB)", low=0.001, high=1e4)
         self.stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods "
                                "without an observation", low=1)
+        self.control_qos = p("control_qos", "", "observations and answers: best_effort (depth 1) or reliable, as the "
+                             "sim's control_qos; '' = match a sim of either kind (observations read best effort, "
+                             "answers sent reliable: a best-effort reader matches a reliable writer and vice versa)")
         autostart = p("autostart", True, "configure and activate at start-up (false: wait for the lifecycle "
                       "transitions, e.g. from moma-stack or `ros2 lifecycle set`)")
         self.counters = Counters(graph.status_name(self))
@@ -154,6 +157,8 @@ class PolicyNode(LifecycleNode):
             raise MomaError("parameter 'bundle' (path of a policy bundle) is required")
         if self.index < 0:
             raise MomaError("parameter 'agent' (this node's agent index) is required")
+        if self.control_qos not in ("", *graph.CONTROL_QOS):
+            raise MomaError(f"control_qos must be {' or '.join(graph.CONTROL_QOS)} or '', got {self.control_qos!r}")
         if self.backend not in ("numpy", "onnxruntime"):
             raise MomaError(f"backend must be 'numpy' or 'onnxruntime', got {self.backend!r}")
         policy = bundles.load_agent(self.path, self.index, task_id=self.task or None)
@@ -175,14 +180,18 @@ class PolicyNode(LifecycleNode):
 
     def _create_topics(self) -> None:
         ns = graph.RELATIVE
-        self.pub = self.create_lifecycle_publisher(AgentAction, graph.action_topic(ns, self.index), graph.LOCKSTEP)
+        # only the newest observation matters (depth 1); answers keep LOCKSTEP's history for readers that fall
+        # behind (a recorder) unless best effort is asked for
+        observations = graph.control_profile(self.control_qos or "best_effort", 1)
+        answers = graph.control_profile("best_effort", 1) if self.control_qos == "best_effort" else graph.LOCKSTEP
+        self.pub = self.create_lifecycle_publisher(AgentAction, graph.action_topic(ns, self.index), answers)
         self.command_pub = None
         if self.command_topic:
             self.command_msg = Float64MultiArray()
             self.command_pub = self.create_lifecycle_publisher(Float64MultiArray, self.command_topic, graph.LOCKSTEP)
         self.topics = [
             self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
-                                     graph.LOCKSTEP),
+                                     observations),
             # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
             self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference,
                                      graph.LATCHED),

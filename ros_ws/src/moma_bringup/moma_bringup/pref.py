@@ -26,6 +26,7 @@ from moma_ac.util.errors import MomaError
 from moma_common import graph
 
 REFUSED, UNREACHED = 2, 1
+RESEND_S = 0.5  # the request is sent again (same id) this often until its verdict comes
 
 
 def main(argv=None) -> int:
@@ -120,10 +121,17 @@ class Request:
         else:
             what = f"preference {w.tolist()}"
         rid = f"moma-pref/{uuid.uuid4().hex}"
-        self.pub.publish(graph.preference_request(w, rid))  # the last (or only) omega: its verdict is awaited
+        request = graph.preference_request(w, rid)  # the last (or only) omega: its verdict is awaited
         want = w.astype(np.float32)
         deadline = time.monotonic() + args.wait
-        if not self.spin_until(lambda: rid in self.verdicts, deadline):
+        # the sim reads `preference` best effort, so that publishers of every QoS match: a sample can be lost (one
+        # sent before the sim's reader matched this writer is). Sent again with its id until the verdict comes;
+        # the sim judges an id once
+        self.pub.publish(request)
+        while not self.spin_until(lambda: rid in self.verdicts, min(deadline, time.monotonic() + RESEND_S)) \
+                and time.monotonic() < deadline:
+            self.pub.publish(request)
+        if rid not in self.verdicts:
             print(f"moma-pref: error: {what} published to {self.pub.get_subscription_count()} subscriber(s), but "
                   f"no verdict from the sim on {self.verdict_topic} within {args.wait:g} s ({graph.ros_environment()})",
                   file=sys.stderr)
