@@ -158,3 +158,27 @@ def test_debiased_chooses_on_the_selection_starts_and_measures_on_the_evaluation
     assert m["eu_cs_debiased"] == pytest.approx(want, abs=1e-9)
     np.testing.assert_equal(m["consistency_debiased"], metrics.consistency(m["eum"], want))
     assert m["eu_cs_debiased"] <= m["eu_cs"] + 1e-9  # never above the max over the same returns
+
+
+def test_on_progress_counts_every_omega_of_the_evaluation_once_in_order():
+    """The feed of moma-train's evaluation bar (issue 41 item 6): rises monotonically, in omegas, to the number the
+    evaluation runs (coverage omegas + the EUM omegas not among them + the debiased pass's), and ends there."""
+    from moma_ac.core import evaluation
+
+    def policy(obs, w):
+        return np.zeros((obs.shape[0], obs.shape[1], 3), dtype=np.float32)
+
+    seen = []
+    cs = evaluation.evaluate(policy, "HalfCheetah-2x3", 4, 2, n_utility_weights=3, max_episode_steps=20,
+                             on_progress=lambda done, total: seen.append((done, total)))
+    n_eum_new = sum(not (cs.weights == w).all(axis=1).any() for w in cs.utility_weights)
+    assert n_eum_new > 0  # 3 EUM omegas on a grid of 4: some are new
+    totals = {t for _, t in seen}
+    assert totals == {4 + n_eum_new}
+    dones = [d for d, _ in seen]
+    assert dones == sorted(dones) and dones[-1] == 4 + n_eum_new and 4.0 in dones
+    assert len(seen) > 2 * (4 + n_eum_new)  # it moves during the episodes, not only at their ends
+    seen.clear()
+    evaluation.evaluate(policy, "HalfCheetah-2x3", 4, 2, n_utility_weights=3, max_episode_steps=20,
+                        debiased=evaluation.SELECT, on_progress=lambda done, total: seen.append((done, total)))
+    assert seen[-1] == (8 + n_eum_new, 8 + n_eum_new)

@@ -73,3 +73,21 @@ def test_train_help_lists_every_algorithm_it_accepts():
         assert name in text, name
     bad = run_cli("moma-train", "--algo", "nope")
     assert all(name in bad.stderr for name in (*ALGOS, OUTER_LOOP))  # and the error names them too
+
+
+def test_train_progress_shows_the_evaluation_and_ends_on_the_final_one(tmp_path):
+    """moma-train's bar (issue 41 item 6): a second bar counts the evaluation's omegas with an ETA, and the last
+    line shows the final evaluation's eum (before: the previous evaluation's, eum -3 against the final -738)."""
+    import re
+
+    args = ["--task", "HalfCheetah-2x3", "--steps", "120", "--learning-starts", "20", "--batch-size", "8",
+            "--eval-every-episodes", "1", "--coverage-omegas", "3", "--eum-omegas", "2", "--eval-episodes", "1",
+            "--max-episode-steps", "40", "--out", tmp_path / "r"]
+    proc = run_cli("moma-train", *args)
+    assert proc.returncode == 0, proc.stderr
+    screen = proc.stderr.replace("\r", "\n")
+    assert re.search(r"evaluation at step 40: \d/3 omegas", screen)  # 3 coverage omegas (the 2 EUM's among them)
+    assert "evaluation at step 120: 3/3 omegas" in screen
+    final = json.loads((tmp_path / "r" / "metrics.json").read_text())[-1]
+    last_bar = [line for line in screen.splitlines() if "120/120" in line][-1]
+    assert f"eum={final['eum']:.0f}" in last_bar, last_bar

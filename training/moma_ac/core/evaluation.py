@@ -157,7 +157,7 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
              batch_size: int | None = None, pool: EnvPool | None = None, n_objectives: int | None = None,
              max_episode_steps: int = 1000, workers: int = 1, policy_factory: Callable[[], Policy] | None = None,
              n_utility_weights: int = metrics.UTILITY_WEIGHTS, grid: str = "grid",
-             debiased: Protocol | None = None) -> CoverageSet:
+             debiased: Protocol | None = None, on_progress: Callable[[float, int], None] | None = None) -> CoverageSet:
     """Coverage set and EUM set of `policy`. Episode e of every omega starts from reset(seed + e) (common
     random numbers). grid: the omegas' grid (omega_set; "grid", the default, is the report protocol's).
     debiased (a protocol, SELECT): the coverage omegas evaluated once more from its starts and episodes, so each
@@ -168,6 +168,9 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
     policy is batched); `policy_factory` (picklable, e.g. functools.partial of a module-level function)
     rebuilds the policy in each worker. Results are deterministic for a given (batch_size, workers).
     Workers are spawned: a calling script needs the usual `if __name__ == "__main__":` guard.
+    on_progress(omegas_done, omegas_total) after each batched step (single process): a progress bar's feed, in
+    omegas (one omega = episodes_per_weight episodes of max_episode_steps; an episode that ends early counts whole
+    at the end of its batch).
     """
     d = n_objectives or len(testbed.check_task_id(task_id).objectives)
     if workers > 1 and policy_factory is None:
@@ -177,6 +180,13 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
     if debiased is not None and debiased.seed == seed:
         raise MomaError("debiased: the front points are chosen on other starts than the ones they are measured on")
 
+    weights = omega_set(grid, n_weights, d)
+    u_weights = omega_set(grid, n_utility_weights, d) if n_utility_weights else np.zeros((0, d))
+    shared = [_row_index(weights, w) for w in u_weights]  # exactly equal omegas only
+    todo = np.array([w for w, k in zip(u_weights, shared) if k is None]).reshape(-1, d)
+    total = len(weights) + len(todo) + (len(weights) if debiased is not None else 0)
+    finished = [0]  # omegas whose episodes are done
+
     def mean_returns(weights: np.ndarray, seed: int = seed,
                      episodes_per_weight: int = episodes_per_weight) -> tuple[np.ndarray, np.ndarray]:
         jobs = [(k, e) for k in range(len(weights)) for e in range(episodes_per_weight)]
@@ -185,17 +195,21 @@ def evaluate(policy: Policy, task_id: str, n_weights: int = 100, episodes_per_we
         if workers > 1:
             rets = _run_parallel(policy_factory, task_id, max_episode_steps, weights, jobs, seed, batch_size, workers)
         else:
-            rets = _run_jobs(policy, pool, weights, jobs, seed, batch_size)
+            steps, per_omega = [0], episodes_per_weight * max_episode_steps
+
+            def stepped(live: int) -> None:  # integer steps: never past these omegas' end, never backwards
+                steps[0] += live
+                on_progress(finished[0] + min(steps[0] / per_omega, len(weights)), total)
+            rets = _run_jobs(policy, pool, weights, jobs, seed, batch_size, stepped if on_progress else None)
+        if on_progress:  # exact once these omegas are done (episodes that ended early counted whole)
+            finished[0] += len(weights)
+            on_progress(float(finished[0]), total)
         ep = np.zeros((len(weights), episodes_per_weight, d))
         for (k, e), r in zip(jobs, rets):
             ep[k, e] = r
         return ep.mean(axis=1), ep
 
-    weights = omega_set(grid, n_weights, d)
     means, ep_returns = mean_returns(weights)
-    u_weights = omega_set(grid, n_utility_weights, d) if n_utility_weights else np.zeros((0, d))
-    shared = [_row_index(weights, w) for w in u_weights]  # exactly equal omegas only
-    todo = np.array([w for w, k in zip(u_weights, shared) if k is None]).reshape(-1, d)
     todo_means, _ = mean_returns(todo)
     fresh = iter(todo_means)
     u_returns = np.array([means[k] if k is not None else next(fresh) for k in shared]).reshape(-1, d)
@@ -228,13 +242,16 @@ def _row_index(rows: np.ndarray, row: np.ndarray) -> int | None:
     return int(hits[0]) if len(hits) else None
 
 
-def _run_jobs(policy, pool: EnvPool, weights, jobs, seed: int, batch_size: int | None) -> np.ndarray:
+def _run_jobs(policy, pool: EnvPool, weights, jobs, seed: int, batch_size: int | None,
+              stepped: Callable[[int], None] | None = None) -> np.ndarray:
     batch_size = batch_size or len(jobs)
     envs = pool.take(min(batch_size, len(jobs)))
+    visit = (lambda obs, live: stepped(len(live))) if stepped else None
     out = []
     for start in range(0, len(jobs), batch_size):
         chunk = jobs[start:start + batch_size]
-        out.append(run_episodes(policy, envs[: len(chunk)], weights[[k for k, _ in chunk]], [seed + e for _, e in chunk]))
+        out.append(run_episodes(policy, envs[: len(chunk)], weights[[k for k, _ in chunk]], [seed + e for _, e in chunk],
+                                visit=visit))
     return np.concatenate(out) if out else np.zeros((0, weights.shape[1]))
 
 

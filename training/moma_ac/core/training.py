@@ -4,6 +4,7 @@ The trainer owns the loop; the algorithm never touches the env (skrl style).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -113,6 +114,31 @@ def write_metrics(run_dir: Path, rows: list[dict]) -> None:
     writer.writerows(rows)
     atomic_write_text(run_dir / "metrics.csv", buf.getvalue())
     atomic_write_json(run_dir / "metrics.json", rows)
+
+
+@contextlib.contextmanager
+def evaluation_bar(show: bool, step: int):
+    """A second progress bar while an evaluation runs (omegas done of the evaluation's, with its ETA), gone when
+    it ends; yields evaluate()'s on_progress (None without a bar)."""
+    if not show:
+        yield None
+        return
+    from tqdm import tqdm
+
+    bar = None
+
+    def on_progress(done: float, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, desc=f"evaluation at step {step}", unit="omega", leave=False, dynamic_ncols=True,
+                       mininterval=1.0, bar_format="{desc}: {n:.0f}/{total} omegas |{bar}| {elapsed}<{remaining}")
+        bar.n = min(done, total)
+        bar.refresh() if done >= total else bar.update(0)
+    try:
+        yield on_progress
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 class Trainer:
@@ -257,9 +283,11 @@ class Trainer:
 
     def evaluate(self) -> dict:
         member = self.fixed_omega is not None  # a fixed-omega outer-loop member: one point, no EUM set
-        cs = evaluate(self.policy(), self.run.task, 1 if member else self.run.eval_weights, self.run.eval_episodes,
-                      seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps,
-                      n_objectives=self.spec.n_objectives, n_utility_weights=0 if member else self.run.utility_weights)
+        with evaluation_bar(self.progress, self.state["step"]) as on_progress:
+            cs = evaluate(self.policy(), self.run.task, 1 if member else self.run.eval_weights, self.run.eval_episodes,
+                          seed=EVAL_SEED, pool=self.pool, max_episode_steps=self.run.max_episode_steps,
+                          n_objectives=self.spec.n_objectives, n_utility_weights=0 if member else self.run.utility_weights,
+                          on_progress=on_progress)
         row = {"step": self.state["step"], "episode": self.state["episode"], **cs.metrics(),
                "wall_s": round(self.state["wall_s"], 1), **evaluation_record(cs)}
         self.state["rows"].append(row)
@@ -337,7 +365,9 @@ class Trainer:
                         self.write_progress()
                         last_progress = time.perf_counter()
                     if st["episode"] % run.eval_every_episodes == 0 or done:
-                        self.evaluate()
+                        row = self.evaluate()
+                        # the bar's last line shows this evaluation (before: the previous one's, at the end too)
+                        bar.set_postfix({**post, "eum": f"{row['eum']:.0f}", "hv": f"{row['hv']:.3g}"}, refresh=True)
                         self.save_checkpoint()
                     elif st["step"] - st["last_ckpt_step"] >= run.checkpoint_every:
                         self.save_checkpoint()
