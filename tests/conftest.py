@@ -1,3 +1,4 @@
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,9 @@ REPO = Path(__file__).resolve().parents[1]
 # the suite's helpers (tests/helpers: the ROS graph builder, background jobs, ...) import by their module names
 sys.path.insert(0, str(Path(__file__).resolve().parent / "helpers"))
 BIN = Path(sys.executable).parent
+# every ROS test discovers on this host only (its processes and in-process nodes inherit it): with ROS_DOMAIN_ID
+# from ros_graph.fresh_domain_id, a domain checked free, no test meets a graph it did not start
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # The in-process tests use small networks, which a second thread does not speed up; and OpenMP's
 # spinning threads make a 2-thread update ~100x slower when the other core is busy (measured).
 torch.set_num_threads(1)

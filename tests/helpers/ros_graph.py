@@ -21,8 +21,40 @@ PY = sys.executable
 _rng = random.Random(os.getpid() ^ int(time.time() * 1e6))
 
 
+DOMAINS = range(1, 102)  # ROS_DOMAIN_IDs whose DDS ports are safe on Linux (ROS 2's docs), ROS's default 0 left out
+DOMAIN_PROBE_S = 1.0  # how long a domain must show no other node before a test takes it
+_handed_out: set[int] = set()
+
+
 def fresh_domain_id() -> int:
-    return _rng.randint(1, 100)
+    """The ROS_DOMAIN_ID for one test (every ROS test gets its domain here): one this session has not handed out,
+    on which no node is discovered within DOMAIN_PROBE_S (another session's graph, another engineer's stack), so
+    a test never meets a graph it did not start. The tests discover on LOCALHOST only (tests/conftest.py)."""
+    candidates = [d for d in DOMAINS if d not in _handed_out]
+    _rng.shuffle(candidates)
+    for domain_id in candidates:
+        _handed_out.add(domain_id)
+        if domain_is_free(domain_id):
+            return domain_id
+    raise RuntimeError(f"no free ROS domain in {min(DOMAINS)}-{max(DOMAINS)}: every one was handed out or busy")
+
+
+def domain_is_free(domain_id: int, wait: float | None = None) -> bool:
+    """No other ROS node is discovered on this domain within `wait` s (DOMAIN_PROBE_S)."""
+    import rclpy
+    wait = DOMAIN_PROBE_S if wait is None else wait
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        probe = rclpy.create_node("moma_test_domain_probe", context=ctx)
+        deadline = time.monotonic() + wait
+        while time.monotonic() < deadline:
+            if any(name != probe.get_name() for name, _ in probe.get_node_names_and_namespaces()):
+                return False
+            time.sleep(0.05)  # polling the graph until the deadline: discovery has no "nobody there" event
+        return True
+    finally:
+        ctx.try_shutdown()
 
 
 def sim_cmd(**params) -> list[str]:
@@ -69,7 +101,9 @@ class Processes:
 class Listener:
     """In-test node: records episodes, actions (stamp, omega key, control) and diagnostics."""
 
-    def __init__(self, domain_id: int, n_agents: int, namespace: str = "/moma"):
+    def __init__(self, domain_id: int, n_agents: int, namespace: str = "/moma", control_qos: str = "reliable"):
+        """control_qos: the actions' reliability to read with; best_effort matches agents of either kind (a
+        realtime stack's agents publish best effort: a reliable reader matches none of them)."""
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
@@ -80,7 +114,8 @@ class Listener:
 
         # a recorder must see every answer, re-asked steps' too: LOCKSTEP's depth of 10 dropped answers while
         # this thread was starved on a loaded CI machine (an agent's second answer to a step went missing)
-        RECORD_ALL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
+        RECORD_ALL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE
+                                if control_qos == "reliable" else ReliabilityPolicy.BEST_EFFORT)
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node("moma_test_listener", context=self.ctx)

@@ -57,3 +57,50 @@ def test_nothing_shadows_launch(tmp_path):
                           f"PYTHONPATH=$PYTHONPATH:{real.parent} python -c 'from launch import LaunchDescription; "
                           "import launch; print(launch.__file__)'", tmp_path, 120)
     assert sourced.returncode == 0 and sourced.stdout.strip() == str(real / "__init__.py"), sourced.stdout + sourced.stderr
+
+
+# What each Python import needs, as rosdep keys: rosdistro's rosdep/python.yaml (python3-numpy, python3-yaml,
+# python3-flask, python3-werkzeug, python3-mujoco-pip exist there), else ros_ws/rosdep.yaml; a ROS package's
+# module is its package name (rclpy, std_msgs, launch_ros, ...: all in rosdistro's jazzy/distribution.yaml)
+IMPORT_KEYS = {"numpy": "python3-numpy", "yaml": "python3-yaml", "flask": "python3-flask",
+               "werkzeug": "python3-werkzeug", "plotly": "python3-plotly-pip", "mcap": "python3-mcap-pip"}
+ROSDISTRO_PYTHON_KEYS = {"python3-numpy", "python3-yaml", "python3-flask", "python3-werkzeug", "python3-mujoco-pip",
+                         "python3-pytest"}
+ROSDISTRO_JAZZY_PACKAGES = {"rclpy", "std_msgs", "sensor_msgs", "geometry_msgs", "visualization_msgs", "tf2_msgs",
+                            "std_srvs", "rosgraph_msgs", "diagnostic_msgs", "lifecycle_msgs", "rcl_interfaces",
+                            "launch", "launch_ros", "ament_cmake", "rosidl_default_generators",
+                            "rosidl_default_runtime"}
+
+
+def imported_modules(paths) -> set:
+    import ast
+    out = set()
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                out |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0:
+                out.add(node.module.split(".")[0])
+    return out
+
+
+def test_package_xml_declares_every_import_with_a_key_rosdep_resolves():
+    import sys
+    manifests = packages()
+    own_keys = set(yaml_keys(REPO / "ros_ws" / "rosdep.yaml"))
+    for name, root in manifests.items():
+        declared = {e.text for tag in ("depend", "exec_depend", "build_depend", "buildtool_depend", "test_depend")
+                    for e in root.findall(tag)}
+        for key in declared:  # each key is a workspace package, a rosdistro key, or ours
+            assert key in manifests or key in ROSDISTRO_JAZZY_PACKAGES | ROSDISTRO_PYTHON_KEYS | own_keys, (name, key)
+        if root.find("export/build_type").text != "ament_python":
+            continue
+        src = SRC / name
+        modules = imported_modules([*src.joinpath(name).rglob("*.py"), *src.glob("launch/*.py")])
+        needed = {IMPORT_KEYS.get(m, m) for m in modules - set(sys.stdlib_module_names) - {name}}
+        assert needed <= declared, f"{name}/package.xml does not declare {sorted(needed - declared)}"
+
+
+def yaml_keys(path) -> dict:
+    import yaml
+    return yaml.safe_load(path.read_text())

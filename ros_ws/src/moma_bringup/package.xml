@@ -12,8 +12,17 @@
   <exec_depend>moma_sim</exec_depend>
   <exec_depend>moma_agents</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>moma_ac</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-flask</exec_depend>
+  <exec_depend>python3-werkzeug</exec_depend>
+  <exec_depend>python3-plotly-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

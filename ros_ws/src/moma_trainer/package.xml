@@ -10,6 +10,9 @@
   <exec_depend>moma_interfaces</exec_depend>
   <exec_depend>moma_common</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>moma_ac</exec_depend>
+  <exec_depend>python3-safetensors-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>
