@@ -83,9 +83,12 @@ def test_dashboard_page_shows_the_front_and_its_slider_moves_the_agents(ros, tmp
         try:
             page.goto(url)
             page.wait_for_function("document.getElementById('front').data && "
-                                   "document.getElementById('front').data.length === 4", timeout=30_000)
+                                   "document.getElementById('front').data.length === 5", timeout=30_000)
             assert page.evaluate("document.getElementById('front').data[1].x.length") == len(front)
             assert page.locator("#title").inner_text() == "MOMA dashboard: HalfCheetah-2x3 (/moma)"
+            # the slider is omega_0: each end labelled by its omega (the left end is (0, 1), not "forward_velocity")
+            assert page.locator("#slider-left").inner_text() == "(0, 1): only control_cost"
+            assert page.locator("#slider-right").inner_text() == "(1, 0): only forward_velocity"
             page.locator("#omega-slider").fill("0.8")  # a user dragging the slider to 0.8 and letting go
             lis.wait_for(lambda: acting_with(lis, 2, [0.8, 0.2]), 30, "both agents acting with omega [0.8, 0.2]")
             page.wait_for_function("document.querySelector('#agent-1 .omega').textContent === '[0.800, 0.200]'",
@@ -94,6 +97,11 @@ def test_dashboard_page_shows_the_front_and_its_slider_moves_the_agents(ros, tmp
             # the newest episode row is one the agents ran with the slider's omega (the screenshot shows it)
             page.wait_for_function("document.querySelector('#episodes tbody tr td:nth-child(2)').textContent"
                                    " === '[0.80, 0.20]'", timeout=60_000)
+            # the episode the slider moved in is shown as switched (both omegas, the step), not by its last omega
+            switched = page.locator("#episodes td.switched").first.inner_text()
+            assert switched.startswith("[0.50, 0.50] -> [0.80, 0.20] at step ") and switched.endswith("(switched)")
+            step = int(switched.split("at step ")[1].split()[0])
+            assert 0 < step < 200
             shot = tmp_path / "dashboard.png"
             page.screenshot(path=str(shot), full_page=True)
         finally:

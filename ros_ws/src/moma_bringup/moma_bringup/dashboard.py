@@ -83,7 +83,8 @@ class DashboardNode(Node):
     def on_episode(self, msg: String) -> None:
         e = json.loads(msg.data)
         with self.lock:
-            self.episodes.append({k: e.get(k) for k in ("episode", "return", "preference", "steps")})
+            self.episodes.append({k: e.get(k) for k in ("episode", "return", "preference", "steps",
+                                                        "preference_segments")})
             self.running, self.running_steps = np.zeros(len(self.objectives)), 0
 
     def on_reward(self, msg: ObjectiveVector) -> None:

@@ -189,6 +189,7 @@ class SimNode(Node):
         self.env.reset_arrays(seed=self.seed + self.episode)
         self.ep_return = np.zeros(self.spec.n_objectives)
         self.ep_steps, self.ep_misses = 0, [0] * self.spec.n_agents
+        self.ep_segments = []  # [first step, omega] each time the omega the team acts with changes in the episode
         self.publish_observations()
 
     def finish_episode(self, terminated: bool, reason: str = "") -> None:
@@ -198,7 +199,8 @@ class SimNode(Node):
         preference = [round(x, 6) for x in acting] if acting else self.preference
         summary = {"episode": self.episode, "seed": self.seed + self.episode, "steps": self.ep_steps,
                    "return": self.ep_return.tolist(), "terminated": terminated, "preference": preference,
-                   "deadline_misses": self.ep_misses, "mode": self.mode, "task": self.task}
+                   "deadline_misses": self.ep_misses, "mode": self.mode, "task": self.task,
+                   "preference_segments": [[k, [round(x, 6) for x in w]] for k, w in self.ep_segments]}
         if reason:
             summary["reason"] = reason
         self.episode_pub.publish(String(data=json.dumps(summary)))
@@ -292,6 +294,13 @@ class SimNode(Node):
         self.markers_pub.publish(self.markers_msg)
 
     def step(self, actions: np.ndarray) -> None:
+        # the omega the team acts with on this step: lockstep zeroes any agent acting with another than the owner's;
+        # realtime applies the agents' latest answers (their omega, when they agree)
+        keys = set(self.last_keys)
+        agreed = keys.pop() if len(keys) == 1 and None not in keys else None
+        acting = self.preference_key if self.mode == "lockstep" or agreed is None else agreed
+        if not self.ep_segments or self.ep_segments[-1][1] != acting:
+            self.ep_segments.append([self.ep_steps, acting])  # an omega switch inside the episode, shown as such
         _, reward, term, trunc = self.env.step_arrays(actions)
         # the reward belongs to the step just taken: stamped with that step's sim time
         graph.ns_to_stamp(self.stamp_ns, self.reward_msg.header.stamp)

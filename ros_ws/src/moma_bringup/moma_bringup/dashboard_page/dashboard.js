@@ -28,7 +28,10 @@ function setupControls(d) {
   objectives = d.objectives;
   const slider = document.getElementById("omega-slider");
   if (objectives.length === 2) {
-    document.getElementById("slider-label").textContent = `omega: ${objectives[0]} <-> ${objectives[1]}`;
+    // the slider is omega_0: its left end is omega (0, 1), all on the second objective; its right end (1, 0)
+    document.getElementById("slider-label").textContent = `omega = (${objectives[0]} weight, ${objectives[1]} weight)`;
+    document.getElementById("slider-left").textContent = `(0, 1): only ${objectives[1]}`;
+    document.getElementById("slider-right").textContent = `(1, 0): only ${objectives[0]}`;
     const show = () => { omega = [Number(slider.value), 1 - Number(slider.value)]; document.getElementById("omega-value").textContent = fmt(omega, 2); };
     slider.addEventListener("input", show);
     slider.addEventListener("change", () => { show(); send(omega); });
@@ -58,18 +61,28 @@ function setupControls(d) {
   }
 }
 
+// an episode whose omega changed while it ran: "a -> b at step k" (its return mixes both), else its one omega
+const segments = e => e.preference_segments || [];
+const switched = e => segments(e).length > 1;
+const omegaText = e => switched(e)
+  ? segments(e).map(([k, w], j) => (j ? ` -> ${fmt(w, 2)} at step ${k}` : fmt(w, 2))).join("") + " (switched)"
+  : fmt(e.preference, 2);
+
 function draw(d) {
   const xs = a => a.map(p => p[0]), ys = a => a.map(p => p[1]);
   const front = [...d.front].sort((p, q) => p[0] - q[0]);
   // the offline returns are over offline_episode_steps: live episodes (and this one so far) scaled to that length
   const L = d.offline_episode_steps, scaled = (r, n) => r.map(x => x * L / Math.max(n, 1));
-  const live = d.episodes.map(e => scaled(e["return"], e.steps));
+  const kept = d.episodes.filter(e => !switched(e)), mixed = d.episodes.filter(switched);
+  const live = kept.map(e => scaled(e["return"], e.steps)), liveMixed = mixed.map(e => scaled(e["return"], e.steps));
   const now = scaled(d.running["return"], d.running.steps);
   const traces = [
     {x: xs(d.returns), y: ys(d.returns), mode: "markers", name: "offline: mean return per omega", marker: {color: "#bbb", size: 6}},
     {x: xs(front), y: ys(front), mode: "lines+markers", name: `offline Pareto front (${front.length})`, marker: {color: "#1f77b4", size: 7}},
     {x: xs(live), y: ys(live), mode: "markers", name: `last live episodes (per ${L} steps)`, marker: {color: "#d62728", symbol: "star", size: 12},
-     text: d.episodes.map(e => `episode ${e.episode}, omega ${fmt(e.preference, 2)}`)},
+     text: kept.map(e => `episode ${e.episode}, omega ${omegaText(e)}`)},
+    {x: xs(liveMixed), y: ys(liveMixed), mode: "markers", name: "episodes whose omega switched mid-episode",
+     marker: {color: "#8250df", symbol: "star-open", size: 12}, text: mixed.map(e => `episode ${e.episode}, omega ${omegaText(e)}`)},
     {x: [now[0]], y: [now[1]], mode: "markers", name: `this episode at its rate so far (${d.running.steps} steps)`,
      marker: {color: "#ff7f0e", size: 11, symbol: "diamond"}},
   ];
@@ -85,7 +98,7 @@ function tables(d) {
   eb.innerHTML = "";
   for (const e of [...d.episodes].reverse().slice(0, 8)) {
     const r = eb.insertRow();
-    cell(r, e.episode); cell(r, fmt(e.preference, 2)); cell(r, fmt(e["return"], 1)); cell(r, e.steps);
+    cell(r, e.episode); cell(r, omegaText(e), switched(e) ? "switched" : ""); cell(r, fmt(e["return"], 1)); cell(r, e.steps);
   }
   const ab = document.querySelector("#agents tbody");
   ab.innerHTML = "";
