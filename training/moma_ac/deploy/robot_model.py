@@ -202,7 +202,10 @@ def urdf_shapes(model, g: int, name: str) -> list[tuple[str, float]]:
 
 def for_env(env) -> RobotModel:
     """The robot of a moma_ac.core testbed env (its MuJoCo model and data), named by its task id."""
-    return RobotModel(env.gym_env.unwrapped.model, env.spec.task_id, env.gym_env.unwrapped.data)
+    core = getattr(getattr(env, "gym_env", None), "unwrapped", None)
+    if not hasattr(core, "model"):
+        raise MomaError(f"task {env.spec.task_id!r} has no MuJoCo model: no robot model (URDF) for it")
+    return RobotModel(core.model, env.spec.task_id, core.data)
 
 
 # --- quaternions (w, x, y, z), vectorised over leading axes ---
