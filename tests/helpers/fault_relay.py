@@ -80,6 +80,8 @@ def main() -> None:
     p.add_argument("--spare-start", action="store_true", help="never drop stamp 0 (the start-up handshake, and the "
                    "step a lockstep sim asks again when unpaused): every dropped message is then a running step's")
     p.add_argument("--stats", required=True, help="JSON file of the counts")
+    p.add_argument("--control-qos", choices=graph.CONTROL_QOS, default="reliable",
+                   help="the sim's control_qos (best_effort in realtime)")
     a = p.parse_args()
     rclpy.init()
     node = rclpy.create_node("fault_relay")
@@ -99,13 +101,15 @@ def main() -> None:
         s["forwarded_stamps"].append(stamp)
         line.put(pub, msg)
 
+    # the sim's control QoS on both sides (a reliable link loses nothing but what the relay drops)
+    qos = graph.control_profile(a.control_qos, graph.LOCKSTEP.depth if a.control_qos == "reliable" else 1)
     for i in range(a.agents):
-        to_agent = node.create_publisher(AgentObservation, graph.observation_topic(RELAY_NS, i), graph.LOCKSTEP)
-        to_sim = node.create_publisher(AgentAction, graph.action_topic(SIM_NS, i), graph.LOCKSTEP)
+        to_agent = node.create_publisher(AgentObservation, graph.observation_topic(RELAY_NS, i), qos)
+        to_sim = node.create_publisher(AgentAction, graph.action_topic(SIM_NS, i), qos)
         node.create_subscription(AgentObservation, graph.observation_topic(SIM_NS, i),
-                                 lambda m, i=i, pub=to_agent: forward(i, "observation", pub, m), graph.LOCKSTEP)
+                                 lambda m, i=i, pub=to_agent: forward(i, "observation", pub, m), qos)
         node.create_subscription(AgentAction, graph.action_topic(RELAY_NS, i),
-                                 lambda m, i=i, pub=to_sim: forward(i, "action", pub, m), graph.LOCKSTEP)
+                                 lambda m, i=i, pub=to_sim: forward(i, "action", pub, m), qos)
 
     def write_stats() -> None:
         tmp = f"{a.stats}.tmp"

@@ -26,7 +26,8 @@ def test_two_stacks_side_by_side_on_one_domain(ros, actor_and_bundle, tmp_path):
     its nodes and services live under its namespace, and omega sent to /robot2 changes only /robot2."""
     procs, _ = ros
     _, path = actor_and_bundle
-    lis = {ns: Listener(int(procs.env["ROS_DOMAIN_ID"]), 2, ns) for ns in ("/robot1", "/robot2")}
+    # best effort: the realtime stack's agents answer best effort (moma-stack passes the sim's control QoS)
+    lis = {ns: Listener(int(procs.env["ROS_DOMAIN_ID"]), 2, ns, control_qos="best_effort") for ns in ("/robot1", "/robot2")}
     try:
         # realtime (20 Hz): two lockstep stacks stepping flat out beside this process's three listeners starved
         # them on 2 cores (a wait for 50 steps took 26 s of its 30), and nothing here is about lockstep

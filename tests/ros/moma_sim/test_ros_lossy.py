@@ -19,11 +19,12 @@ RELAY = str(REPO / "tests" / "helpers" / "fault_relay.py")
 def start(procs, lis, path, tmp_path, loss: float, delay_ms: float, **sim):
     from fault_relay import relay_remaps
     stats = tmp_path / "relay.json"
+    qos = "best_effort" if sim.get("mode") == "realtime" else "reliable"  # the sim's control_qos, on every link
     relay = procs.start("relay", [PY, RELAY, "--agents", "2", "--loss", str(loss), "--delay-ms", str(delay_ms),
-                                  "--seed", "0", "--spare-start", "--stats", str(stats)])
+                                  "--seed", "0", "--spare-start", "--stats", str(stats), "--control-qos", qos])
     lis.wait_for(lambda: lis.node.count_subscribers("/moma/agent_1/observation") >= 1, 30, "the relay")
     for i in range(2):
-        procs.start(f"agent_{i}", policy_cmd(path, i) + relay_remaps(i))
+        procs.start(f"agent_{i}", policy_cmd(path, i, control_qos=qos) + relay_remaps(i))
     lis.wait_for(lambda: all(f"agent_{i}_policy" in lis.diag for i in range(2)), 60, "the agents")
     sim_proc = procs.start("sim", sim_cmd(episodes=1, paused=True, **sim))
     if sim.get("mode") == "realtime":  # paused, it publishes nothing: unpause once its links are discovered

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from moma_common import graph
 
@@ -95,16 +95,17 @@ def offered_qos_profiles(endpoints) -> str:
     return yaml.safe_dump(profiles, sort_keys=False)
 
 
-def _qos_for(topic: str, namespace: str) -> QoSProfile:
-    """The publisher's reliability and durability (so latched values published before we joined arrive),
-    with a deep queue: a recorder that falls behind for a moment must not drop the oldest messages."""
-    if topic in (graph.preference_topic(namespace), graph.active_preference_topic(namespace), graph.bundle_topic(namespace)):
-        base = graph.LATCHED
-    elif topic in (graph.topic(namespace, "episode"), graph.topic(namespace, "episode_summary")):
-        base = graph.EPISODES
-    else:
-        base = graph.LOCKSTEP
-    return QoSProfile(history=base.history, depth=RECORD_DEPTH, reliability=base.reliability, durability=base.durability)
+def _qos_for(publishers) -> QoSProfile:
+    """What the publishers offer, as rosbag2 adapts to it: reliable if every publisher is (a reliable reader matches
+    no best-effort writer: realtime observations and actions are best effort), transient_local if every one is (so
+    latched values published before we joined arrive); with a deep queue: a recorder that falls behind for a
+    moment must not drop the oldest messages."""
+    offered = [e.qos_profile for e in publishers]
+    reliable = all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
 
 class Recorder:
@@ -150,7 +151,7 @@ class Recorder:
                                                    metadata={"offered_qos_profiles": qos})
             self.channels[topic], self.counts[topic] = channel, 0
             self._subs.append(self.node.create_subscription(
-                msg_type, topic, lambda data, t=topic: self.write(t, data), _qos_for(topic, self.namespace), raw=True))
+                msg_type, topic, lambda data, t=topic: self.write(t, data), _qos_for(publishers), raw=True))
 
     def write(self, topic: str, data: bytes) -> None:  # data: the serialized CDR bytes as received
         now = time.time_ns()
