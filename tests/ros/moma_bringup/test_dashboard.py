@@ -2,6 +2,8 @@
 the page loads and draws the bundle's front, moving the omega slider (or clicking the simplex picker) changes
 the omega the agents act with, read back from their own actions; bad input and foreign origins are refused."""
 import json
+import subprocess
+import sys
 import shutil
 import time
 import urllib.error
@@ -167,3 +169,116 @@ def test_dashboard_simplex_picker_for_three_objectives(ros3, tmp_path):
                          "the agents on an omega near the second objective's vertex")
         finally:
             browser.close()
+
+
+def lan_address() -> str:
+    """This machine's first non-loopback IPv4 address (a request from it is not a loopback request)."""
+    import subprocess
+    addresses = [a for a in subprocess.run(["hostname", "-I"], capture_output=True, text=True).stdout.split()
+                 if "." in a and not a.startswith("127.")]
+    assert addresses, "this test needs a non-loopback IPv4 address on the machine (hostname -I)"
+    return addresses[0]
+
+
+def request(url: str, path: str = "state", headers=None, data: bytes | None = None, method: str = "GET"):
+    """(status, headers, body) of one request; redirects not followed."""
+    class NoRedirect(urllib.request.HTTPRedirectHandler):
+        def redirect_request(self, *a, **k):
+            return None
+    opener = urllib.request.build_opener(NoRedirect)
+    req = urllib.request.Request(url + path, data=data, method=method, headers=headers or {})
+    try:
+        with opener.open(req, timeout=10) as r:
+            return r.status, dict(r.headers), r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, dict(e.headers), e.read()
+
+
+def test_dashboard_beyond_loopback_needs_a_token_and_checks_host_against_the_address_it_arrived_on(ros, tmp_path):
+    """Issue 37 item 6: --bind 0.0.0.0 is refused without a token; with one, every request carries it (bearer or the
+    cookie the page sets from ?token=), a request from the LAN naming 127.0.0.1 in its Host is refused (it was
+    accepted and published omega), and a body over MAX_BODY is 413 before it is read (300 MB were read whole)."""
+    from moma_bringup import dashboard
+
+    procs, _ = ros
+    refused = subprocess.run([str(BIN / "moma-dashboard"), str(SHIPPED), "--bind", "0.0.0.0", "--port", "0"],
+                             env=procs.env, capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "give --token-file FILE" in refused.stderr, refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
+    token = "t0ken-" + "a" * 20
+    (tmp_path / "token").write_text(token + "\n")
+    procs.start("dashboard", [str(BIN / "moma-dashboard"), str(SHIPPED), "--bind", "0.0.0.0", "--port", "0",
+                              "--token-file", str(tmp_path / "token")])
+    deadline = time.monotonic() + 60
+    while not (urls := [l.split()[1] for l in procs.log("dashboard").splitlines() if l.startswith("moma-dashboard: http")]):
+        assert time.monotonic() < deadline and procs.procs["dashboard"].poll() is None, procs.log("dashboard")
+        time.sleep(0.1)
+    port = urls[0].rsplit(":", 1)[1].strip("/")
+    lan = f"http://{lan_address()}:{port}/"
+    loop = f"http://127.0.0.1:{port}/"
+    bearer = {"Authorization": f"Bearer {token}"}
+    assert request(loop)[0] == 401 and request(lan)[0] == 401  # no token
+    assert request(lan, headers={"Authorization": "Bearer " + "b" * 26})[0] == 401  # another token
+    assert request(loop, headers=bearer)[0] == 200 and request(lan, headers=bearer)[0] == 200
+    # from the LAN, a Host naming the loopback address (a rebinding page, or a spoofed header): refused
+    assert request(lan, headers={**bearer, "Host": f"127.0.0.1:{port}"})[0] == 403
+    assert request(lan, headers={**bearer, "Host": f"localhost:{port}"})[0] == 403
+    # the page opened once with ?token=: a cookie (HttpOnly, SameSite=Strict) and a redirect to the clean URL
+    status, headers, _ = request(lan, path=f"?token={token}")
+    assert status == 302 and headers["Location"] == "/"
+    cookie = headers["Set-Cookie"]
+    assert cookie.startswith(f"{dashboard.TOKEN_COOKIE}={token}") and "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    assert request(lan, headers={"Cookie": cookie.split(";")[0]})[0] == 200
+    # a body over the limit: 413, before anything is parsed or published
+    big = json.dumps({"omega": [0.5] * 2000}).encode()
+    assert len(big) > dashboard.MAX_BODY
+    assert request(lan, "preference", {**bearer, "Content-Type": "application/json"}, big, "POST")[0] == 413
+
+
+@pytest.mark.parametrize("local, host, origin, presented, expect", [
+    ("127.0.0.1", "127.0.0.1:80", None, [], None),
+    ("127.0.0.1", "localhost:80", "http://localhost:80", [], None),
+    ("192.0.2.2", "127.0.0.1:80", None, [], 403),  # a LAN request naming loopback
+    ("192.0.2.2", "192.0.2.2:80", "http://192.0.2.2:80", [], None),
+    ("192.0.2.2", "192.0.2.2:80", "http://evil.example", [], 403),
+    ("127.0.0.1", "evil.example:80", None, [], 403),  # DNS rebinding
+])
+def test_dashboard_refusal_rule(local, host, origin, presented, expect):
+    from moma_bringup.dashboard import host_names, refusal
+    got = refusal(host, origin, host_names(local, 80, set()), set(), None, presented)
+    assert (got and got[0]) == expect or (got is None and expect is None), got
+    with_token = refusal(host, origin, host_names(local, 80, set()), set(), "x" * 20, ["y" * 20])
+    assert with_token is not None  # a wrong token is never enough
+
+
+BAD_MESSAGES = """
+import sys, time, rclpy
+from std_msgs.msg import String
+from moma_interfaces.msg import ObjectiveVector
+rclpy.init()
+node = rclpy.create_node("stranger")
+from moma_common import graph
+episodes = node.create_publisher(String, "/moma/episode", graph.EPISODES)
+rewards = node.create_publisher(ObjectiveVector, "/moma/reward", 10)
+deadline = time.monotonic() + 30
+while (episodes.get_subscription_count() < 1 or rewards.get_subscription_count() < 1) and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.1)
+for text in ("not json", "[1, 2]", '{"return": [1]}'):
+    episodes.publish(String(data=text))
+for values in ([], [float("nan"), 1.0], [1.0, 2.0, 3.0]):
+    rewards.publish(ObjectiveVector(values=values))
+for _ in range(20):
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("sent", flush=True)
+"""
+
+
+def test_dashboard_refuses_unreadable_messages_and_keeps_serving(ros):
+    """Issue 37 item 2: an empty ObjectiveVector on reward or a non-JSON episode ended the dashboard; now each is
+    refused, counted per topic, and the page keeps answering."""
+    procs, _ = ros
+    url = start_dashboard(procs, SHIPPED)
+    r = subprocess.run([sys.executable, "-c", BAD_MESSAGES], env=procs.env, capture_output=True, text=True, timeout=90)
+    assert r.returncode == 0 and "sent" in r.stdout, r.stderr
+    wait(lambda: get_state(url)["rejected_messages"] == {"/moma/episode": 3, "/moma/reward": 3}, 30, "six refusals counted")
+    assert procs.procs["dashboard"].poll() is None and get_state(url)["episodes"] == []

@@ -1,6 +1,7 @@
 """moma-dashboard: a local web page over a running stack.
 
     moma-dashboard BUNDLE [--namespace /moma] [--port 8080] [--bind 127.0.0.1] [--allow-origin URL ...]
+    moma-dashboard BUNDLE --bind 0.0.0.0 --token-file FILE     # reachable from the LAN: a bearer token required
 
 The page shows the bundle's offline front (every evaluated omega's return, the front highlighted) with the
 live episode's running return and the last episodes' returns on it, the omega each agent acts with (read
@@ -11,12 +12,17 @@ simplex, never normalised), and POST /preference answers with the sim's verdict 
 the active omega when it accepted, 422 and its reason when it refused, 504 when no verdict came.
 
 Served from the installed packages (Flask, plotly.js from the plotly package): nothing needs the internet.
-Binds 127.0.0.1; requests whose Host or Origin is not this server's local address are refused (403) unless
---allow-origin names them (DNS rebinding and cross-site posts from other pages the browser has open).
+Binds 127.0.0.1; requests whose Host or Origin is not the address they arrived on are refused (403) unless
+--allow-origin names them (DNS rebinding and cross-site posts from other pages the browser has open): a request
+from the LAN naming 127.0.0.1 in its Host is refused. Another --bind than a loopback address needs a token
+(--token-file, or --token): every request then carries it (`Authorization: Bearer TOKEN`, or the cookie the page
+sets when opened once as http://HOST:PORT/?token=TOKEN), else 401. Request bodies over MAX_BODY bytes: 413.
 """
 from __future__ import annotations
 
 import argparse
+import hmac
+import ipaddress
 import json
 import math
 import sys
@@ -44,6 +50,8 @@ from moma_interfaces.msg import AgentAction, ObjectiveVector
 PAGE = Path(__file__).with_name("dashboard_page")
 LAST_EPISODES = 20
 VERDICT_WAIT_S = 5.0  # POST /preference waits this long for the sim's verdict
+MAX_BODY = 4096  # bytes of a request body: {"omega": [...]} is tens; a 300 MB body was read whole before
+TOKEN_COOKIE = "moma_dashboard_token"
 OFFLINE_EPISODE_STEPS = 1000  # moma-eval's and training's evaluation episodes (the paper's 1000)
 # the latest action is all the page needs: best effort, so a slow browser never holds back the stack
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -68,28 +76,45 @@ class DashboardNode(Node):
         self.verdicts, self.verdict_cond = {}, threading.Condition(self.lock)  # request id -> the sim's verdict
         self.last_verdict = None
         self.request_prefix = f"moma-dashboard/{uuid.uuid4().hex[:8]}/"  # this dashboard's requests' ids
-        self.create_subscription(String, graph.preference_verdict_topic(namespace), self.on_verdict, graph.VERDICTS)
-        self.create_subscription(String, graph.topic(namespace, "episode"), self.on_episode, graph.EPISODES)
-        self.create_subscription(ObjectiveVector, graph.topic(namespace, "reward"), self.on_reward, EVERY_REWARD)
-        self.create_subscription(Float32MultiArray, graph.active_preference_topic(namespace), self.on_active,
-                                 graph.LATCHED)
+        self.rejected = {}  # topic -> messages refused (unreadable), shown on the page
+        sub = self.guarded_subscription
+        sub(String, graph.preference_verdict_topic(namespace), self.on_verdict, graph.VERDICTS)
+        sub(String, graph.topic(namespace, "episode"), self.on_episode, graph.EPISODES)
+        sub(ObjectiveVector, graph.topic(namespace, "reward"), self.on_reward, EVERY_REWARD)
+        sub(Float32MultiArray, graph.active_preference_topic(namespace), self.on_active, graph.LATCHED)
         for i in range(self.n_agents):
-            self.create_subscription(AgentAction, graph.action_topic(namespace, i),
-                                     lambda m, i=i: self.on_action(i, m), LATEST)
-        self.create_subscription(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
+            sub(AgentAction, graph.action_topic(namespace, i), lambda m, i=i: self.on_action(i, m), LATEST)
+        sub(DiagnosticArray, "/diagnostics", self.on_diagnostics, 10)
         self.prefix = namespace.rstrip("/") + "/"
 
-    # --- ROS callbacks: short, under the lock ---
+    def guarded_subscription(self, kind, topic: str, callback, qos) -> None:
+        """A subscription whose callback never ends the node: a message it cannot read (bad JSON, wrong lengths,
+        NaN) is refused, counted per topic and logged at most once a second."""
+        def guarded(msg):
+            try:
+                callback(msg)
+            except Exception as e:  # noqa: BLE001 - anything a stranger's message raises: refused, not fatal
+                with self.lock:
+                    self.rejected[topic] = self.rejected.get(topic, 0) + 1
+                self.get_logger().warn(f"{topic}: message refused ({type(e).__name__}: {e})", throttle_duration_sec=1.0)
+        self.create_subscription(kind, topic, guarded, qos)
+
+    # --- ROS callbacks: short, under the lock; any message they cannot read is refused and counted (`guarded`) ---
     def on_episode(self, msg: String) -> None:
         e = json.loads(msg.data)
+        if not isinstance(e, dict) or len(e.get("return") or []) != len(self.objectives):
+            raise ValueError("not an episode summary of this task")
         with self.lock:
             self.episodes.append({k: e.get(k) for k in ("episode", "return", "preference", "steps",
                                                         "preference_segments")})
             self.running, self.running_steps = np.zeros(len(self.objectives)), 0
 
     def on_reward(self, msg: ObjectiveVector) -> None:
+        values = np.asarray(msg.values, dtype=np.float64)
+        if values.shape != (len(self.objectives),) or not np.isfinite(values).all():
+            raise ValueError(f"reward needs {len(self.objectives)} finite values, got {values.size}")
         with self.lock:
-            self.running += np.asarray(msg.values[: len(self.objectives)])
+            self.running += values
             self.running_steps += 1
 
     def on_active(self, msg: Float32MultiArray) -> None:
@@ -98,6 +123,8 @@ class DashboardNode(Node):
 
     def on_verdict(self, msg: String) -> None:
         v = json.loads(msg.data)
+        if not isinstance(v, dict) or not isinstance(v.get("id", ""), str):
+            raise ValueError("not a verdict")
         with self.verdict_cond:
             self.last_verdict = v
             if v.get("id", "").startswith(self.request_prefix):
@@ -124,7 +151,8 @@ class DashboardNode(Node):
             return {**self.static, "active_preference": self.active, "episodes": list(self.episodes),
                     "running": {"return": self.running.tolist(), "steps": self.running_steps},
                     "sim": self.status.get(graph.SIM_NODE), "agents": agents, "last_verdict": self.last_verdict,
-                    "preference_subscribers": self.pref_pub.get_subscription_count()}
+                    "preference_subscribers": self.pref_pub.get_subscription_count(),
+                    "rejected_messages": dict(self.rejected)}
 
     def request_preference(self, omega: list[float], wait: float = VERDICT_WAIT_S) -> dict | None:
         """Ask the sim for omega (a request id'd preference message) and wait (an HTTP thread; the ROS callbacks
@@ -158,24 +186,60 @@ def parse_omega(body, d: int) -> list[float]:
     return [float(x) for x in omega]
 
 
-def make_app(node: DashboardNode, allowed_hosts: set[str], allowed_origins: set[str]):
+def is_loopback(address: str) -> bool:
+    try:
+        return ipaddress.ip_address(address.split("%")[0]).is_loopback
+    except ValueError:
+        return False
+
+
+def host_names(local: str, port: int, allowed_hosts: set[str]) -> set[str]:
+    """The Host values a request that arrived on local address `local` may carry: the loopback names for a
+    loopback connection, else only that address itself; plus --allow-origin's hosts for either."""
+    if is_loopback(local):
+        return allowed_hosts | {f"{h}:{port}" for h in ("127.0.0.1", "localhost", "[::1]")}
+    return allowed_hosts | {f"[{local}]:{port}" if ":" in local else f"{local}:{port}"}
+
+
+def refusal(host: str, origin: str | None, allowed: set[str], origins: set[str], token: str | None,
+            presented: list[str]) -> tuple[int, str] | None:
+    """(status, reason) a request is refused with, or None: the Host the address it arrived on allows (a
+    rebound DNS name, or a LAN request naming 127.0.0.1), an Origin of this server's (another page's script),
+    and with a token one of `presented` equal to it (compared in constant time)."""
+    if host not in allowed:
+        return 403, f"host {host!r} is not allowed (see --allow-origin)"
+    if origin is not None and origin not in origins | {f"http://{h}" for h in allowed}:  # this page's own, or given
+        return 403, f"origin {origin!r} is not allowed (see --allow-origin)"
+    if token is not None and not any(hmac.compare_digest(p.encode(), token.encode()) for p in presented if p):
+        return 401, "a token is required (Authorization: Bearer TOKEN, or open the page once at /?token=TOKEN)"
+    return None
+
+
+def make_app(node: DashboardNode, allowed_hosts: set[str], allowed_origins: set[str], port: int = 0,
+             token: str | None = None):
     import flask
     from plotly.offline import get_plotlyjs
 
     app = flask.Flask(__name__, static_folder=None)
+    app.config["MAX_CONTENT_LENGTH"] = MAX_BODY  # werkzeug answers 413 before reading more
     plotly_js = get_plotlyjs()
 
     @app.before_request
     def local_only():
-        # Host: a page from another site reaching us by a rebound DNS name; Origin: another page's script
-        if request_host() not in allowed_hosts:
-            return flask.jsonify(error=f"host {request_host()!r} is not allowed (see --allow-origin)"), 403
-        origin = flask.request.headers.get("Origin")
-        if origin is not None and origin not in allowed_origins:
-            return flask.jsonify(error=f"origin {origin!r} is not allowed (see --allow-origin)"), 403
-
-    def request_host() -> str:
-        return flask.request.headers.get("Host", "")
+        req = flask.request
+        sock = req.environ.get("werkzeug.socket")
+        local = sock.getsockname()[0] if sock is not None else req.environ.get("SERVER_NAME", "")
+        bearer = req.headers.get("Authorization", "")
+        presented = [bearer[7:] if bearer.startswith("Bearer ") else "", req.cookies.get(TOKEN_COOKIE, ""),
+                     req.args.get("token", "") if req.path == "/" and req.method == "GET" else ""]
+        refused = refusal(req.headers.get("Host", ""), req.headers.get("Origin"),
+                          host_names(local, port, allowed_hosts), allowed_origins, token, presented)
+        if refused:
+            return flask.jsonify(error=refused[1]), refused[0]
+        if token is not None and req.args.get("token"):  # the page opened with ?token=: a cookie, then a clean URL
+            response = flask.redirect("/")
+            response.set_cookie(TOKEN_COOKIE, token, httponly=True, samesite="Strict")
+            return response
 
     @app.get("/")
     def index():
@@ -213,12 +277,9 @@ def make_app(node: DashboardNode, allowed_hosts: set[str], allowed_origins: set[
 
 
 def local_names(bind: str, port: int, allow: list[str]) -> tuple[set[str], set[str]]:
-    """(allowed Host headers, allowed Origin values): this server's loopback names and bind address, plus
-    every --allow-origin URL."""
-    hosts = {f"{h}:{port}" for h in ("127.0.0.1", "localhost", "[::1]")}
-    if bind not in ("0.0.0.0", "::"):
-        hosts.add(f"{bind}:{port}")
-    origins = {f"http://{h}" for h in hosts}
+    """(Host values, Origin values) allowed beyond this server's own (host_names: the address a request arrived
+    on): every --allow-origin URL's."""
+    hosts, origins = set(), set()
     for url in allow:
         parts = urlsplit(url)
         if parts.scheme not in ("http", "https") or not parts.netloc:
@@ -226,6 +287,21 @@ def local_names(bind: str, port: int, allow: list[str]) -> tuple[set[str], set[s
         origins.add(f"{parts.scheme}://{parts.netloc}")
         hosts.add(parts.netloc)
     return hosts, origins
+
+
+def read_token(args) -> str | None:
+    if args.token and args.token_file:
+        raise MomaError("give --token or --token-file, not both")
+    if args.token_file:
+        try:
+            token = Path(args.token_file).read_text().strip()
+        except OSError as e:
+            raise MomaError(f"--token-file {args.token_file}: {e.strerror}") from None
+    else:
+        token = args.token
+    if token is not None and (len(token) < 16 or not token.isprintable() or " " in token):
+        raise MomaError("the token must be at least 16 printable characters without spaces")
+    return token
 
 
 def main(argv=None) -> int:
@@ -237,9 +313,17 @@ def main(argv=None) -> int:
     p.add_argument("--port", type=int, default=8080, help="0 = any free port (printed)")
     p.add_argument("--allow-origin", action="append", default=[], metavar="URL",
                    help="also accept requests for/from this origin (e.g. http://robot.local:8080); repeatable")
+    p.add_argument("--token-file", metavar="FILE", help="a file holding the bearer token every request must carry "
+                   "(required with a --bind other than loopback; e.g. `openssl rand -hex 16 > FILE`)")
+    p.add_argument("--token", help="the bearer token itself (visible to other users in the process list: prefer "
+                   "--token-file)")
     args = p.parse_args(argv)
     bundle_of(p, args)
     try:
+        token = read_token(args)
+        if token is None and not is_loopback(args.bind) and args.bind != "localhost":
+            raise MomaError(f"--bind {args.bind} reaches beyond this machine: give --token-file FILE (a bearer "
+                            "token every request must carry)")
         manifest = bundles.read_manifest(args.bundle)
         offline = offline_front(args.bundle, manifest)
     except MomaError as e:
@@ -263,7 +347,7 @@ def main(argv=None) -> int:
         server = make_server(args.bind, args.port, None, threaded=True)
         port = server.server_port
         hosts, origins = local_names(args.bind, port, args.allow_origin)
-        server.app = make_app(node, hosts, origins)
+        server.app = make_app(node, hosts, origins, port, token)
     except (OSError, MomaError) as e:
         print(f"moma-dashboard: error: {e}", file=sys.stderr)
         node.destroy_node()
