@@ -45,10 +45,11 @@ def draw(msg, out: str) -> None:
     ax.set_xlim(min(xs) - 1.0, max(xs) + 1.0)
     ax.set_ylim(-0.2, 1.6)
     ax.set_aspect("equal")
-    ax.set_xlabel("x in odom (m)")
+    frame = msg.markers[0].header.frame_id
+    ax.set_xlabel(f"x in {frame} (m)")
     ax.set_ylabel("z (m)")
     stamp = msg.markers[0].header.stamp
-    ax.set_title(f"the sim's MarkerArray ({len(msg.markers)} markers, frame odom, t = "
+    ax.set_title(f"the sim's MarkerArray ({len(msg.markers)} markers, frame {frame}, t = "
                  f"{stamp.sec + stamp.nanosec * 1e-9:.2f} s)", fontsize=9)
     save(fig, out)
 

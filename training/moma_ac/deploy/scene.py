@@ -2,7 +2,8 @@
 
 One `Shape` per primitive: box, sphere, cylinder (a MuJoCo capsule, which viewers lack, is a cylinder and two
 spheres at its ends; an ellipsoid is a scaled sphere). `poses()` gives every shape's world position and
-orientation for the current MuJoCo state (the world frame is the odom frame of REP-105: fixed, inertial)."""
+orientation for the current MuJoCo state, in MuJoCo's world frame (TF's `world`; the robot's links are
+deploy.robot_model's)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -28,7 +29,6 @@ class Scene:
         import mujoco
 
         self.mujoco, self.data = mujoco, data
-        self.root_body = model.body(1).name  # the free-floating body the root joints move (torso)
         g = mujoco.mjtGeom
         shapes = []
         for i in range(model.ngeom):
@@ -62,11 +62,6 @@ class Scene:
         for k, mat in enumerate(self.data.geom_xmat[self._geom]):
             self.mujoco.mju_mat2Quat(quat[k], mat)
         return pos, quat
-
-
-    def root_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        """World position and orientation (w, x, y, z) of the root body: the odom -> <root> transform."""
-        return self.data.xpos[1].copy(), self.data.xquat[1].copy()
 
 
 def for_env(env) -> Scene:
