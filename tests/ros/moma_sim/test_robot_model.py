@@ -47,6 +47,10 @@ class TfRecorder:
         with self.lock:
             return {(t.header.frame_id, t.child_frame_id) for m in self.static + self.dynamic for t in m.transforms}
 
+    def has_static(self, prefix):
+        with self.lock:
+            return any(m.transforms[0].header.frame_id.startswith(prefix) for m in self.static)
+
     def count(self, prefix):
         with self.lock:
             return sum(m.transforms[0].header.frame_id.startswith(prefix) for m in self.dynamic)
@@ -102,7 +106,8 @@ def test_two_stacks_have_disjoint_complete_trees_and_one_monotone_clock(ros, act
                                    "--namespace", ns, "--mode", "realtime", "--realtime-factor", "2",
                                    "--max-episode-steps", "100000", *flags])
     for ns, prefix in PREFIX.items():
-        lis.wait_for(lambda: rec.count(prefix) >= TF_MESSAGES and ns in rec.urdf, 120, f"{ns}'s TF")
+        lis.wait_for(lambda: rec.count(prefix) >= TF_MESSAGES and rec.has_static(prefix) and ns in rec.urdf, 120,
+                     f"{ns}'s TF, static TF and robot_description")
     assert lis.node.count_publishers("/clock") == 1  # /robot2 was started with --no-clock
 
     edges = rec.edges()
