@@ -108,7 +108,8 @@ CLIS = {"moma-train": "moma_ac.cli.train", "moma-eval": "moma_ac.cli.evaluate", 
         "moma-overestimate": "moma_ac.cli.overestimate", "moma-render": "moma_ac.cli.render",
         "moma-capsule": "moma_ac.cli.capsule", "moma-distill": "moma_ac.cli.distill",
         "moma-stack": "moma_bringup.stack", "moma-pref": "moma_bringup.pref", "moma-record": "moma_bringup.record",
-        "moma-dashboard": "moma_bringup.dashboard", "moma-announce": "moma_trainer.announce", "moma-urdf": "moma_ac.cli.urdf"}
+        "moma-dashboard": "moma_bringup.dashboard", "moma-announce": "moma_trainer.announce", "moma-urdf": "moma_ac.cli.urdf",
+        "moma-keys": "moma_ac.cli.keys"}
 # spellings of earlier versions: hidden aliases now, never a listed option
 RETIRED = {"--preference", "--bundle", "--weights", "--eval-weights", "--utility-weights"}
 TAKES_A_BUNDLE = {"moma-eval", "moma-export", "moma-render", "moma-distill", "moma-stack up", "moma-dashboard",

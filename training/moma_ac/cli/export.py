@@ -1,6 +1,7 @@
 """moma-export: turn a training run's checkpoint into a policy bundle, or add ONNX files to a bundle
 (`moma-export BUNDLE --onnx`: agent_<i>.onnx written beside its weights and listed in its manifest; the weights
-and the recorded figures stay as they are)."""
+and the recorded figures stay as they are), or sign one (`moma-export BUNDLE --sign KEY`: Ed25519, over the manifest
+with every file's sha256; moma-keys sign-key makes KEY)."""
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,7 @@ from moma_ac.util.errors import MomaError
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="moma-export", description=__doc__)
     p.add_argument("run", metavar="RUN_OR_BUNDLE", help="run directory written by moma-train, or a bundle (with "
-                   "--onnx only)")
+                   "--onnx and/or --sign only)")
     p.add_argument("--out", help="(runs) ""bundle directory to write: a new or empty directory (RUN/bundle too), "
                    "or with --force a previous bundle, replaced atomically; never a file, a directory of other files, "
                    "a run directory or one holding the run (refused before anything is written)")
@@ -28,7 +29,13 @@ def main(argv=None) -> int:
     p.add_argument("--onnx", action="store_true",
                    help="also write agent_<i>.onnx per agent (inputs obs [B, obs_dim], omega [B, d]; output action "
                         "[B, act_dim]), listed in the manifest with their sha256")
+    p.add_argument("--sign", metavar="KEY", help="sign the bundle with this Ed25519 private key (mode 0600; "
+                   "moma-keys sign-key makes one): the signature in manifest.json covers the task, format, network "
+                   "and every agent's index and file sha256; nodes given its .pub as trusted_keys refuse anything else")
     args = p.parse_args(argv)
+    if args.sign:
+        from moma_ac.deploy import signing
+        signing.load_private_key(args.sign)  # a missing or readable-by-others key refused before anything is written
     if bundle.is_bundle(Path(args.run)):
         return add_onnx(args)
     if args.out is None:
@@ -78,21 +85,30 @@ def main(argv=None) -> int:
         from moma_ac.core.onnx_export import export_bundle
         files = export_bundle(out)
         print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']})")
+    if args.sign:
+        print(f"signed by key {bundle.sign(out, args.sign)}")
     print(f"bundle written: {out} ({spec.n_agents} agents, task {spec.task_id}, step {state['step']})")
     return 0
 
 
 def add_onnx(args) -> int:
-    """`moma-export BUNDLE --onnx`: the bundle verified, then its ONNX files written into it."""
-    if not args.onnx or args.out or args.evaluate or args.force:
-        raise MomaError(f"{args.run} is a bundle: moma-export BUNDLE takes --onnx only (it writes agent_<i>.onnx into "
-                        "the bundle); --out, --evaluate and --force are for exporting a run")
-    from moma_ac.core.onnx_export import export_bundle
+    """`moma-export BUNDLE --onnx` / `--sign KEY`: the bundle verified, then its ONNX files written into it and/or
+    its manifest signed (after the ONNX files: the signature covers their sha256)."""
+    if not (args.onnx or args.sign) or args.out or args.evaluate or args.force:
+        raise MomaError(f"{args.run} is a bundle: moma-export BUNDLE takes --onnx (it writes agent_<i>.onnx into "
+                        "the bundle) and --sign KEY only; --out, --evaluate and --force are for exporting a run")
     manifest = bundle.read_manifest(args.run)
     for i in range(len(manifest["agents"])):
         bundle.load_agent(args.run, i)  # every agent's weights verified before anything is written
-    files = export_bundle(args.run)
-    print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']}) written into {args.run}")
+    if args.onnx:
+        from moma_ac.core.onnx_export import export_bundle
+        files = export_bundle(args.run)
+        print(f"ONNX: {', '.join(e['file'] for e in files)} (opset {files[0]['opset']}) written into {args.run}")
+    if args.sign:
+        print(f"signed {args.run} by key {bundle.sign(args.run, args.sign)}")
+    elif manifest.get("signature") is not None:
+        print(f"warning: {args.run} was signed; its ONNX entries changed the manifest, so the signature no longer "
+              "verifies: sign it again (--sign KEY)")
     return 0
 
 

@@ -4,6 +4,11 @@ A directory: manifest.json + agent_<i>.safetensors (trunk + head i only). `load_
 reads the manifest and agent i's file and nothing else, verifies all of it, and returns a policy
 callable (obs_i, omega) -> action_i. Every failure is a BundleError naming the problem.
 
+Reads are bounded and confined (deploy.files): every file is a plain name in the bundle directory, a symbolic link
+only when it points inside it, a regular file no larger than MAX_FILE_BYTES (MAX_MANIFEST_BYTES for the manifest),
+checked before it is read. With `trusted_keys` (deploy.signing.load_trusted_keys) the loaders accept only a manifest
+signed by one of them (deploy.signing: the signature covers every file's sha256 and agent index).
+
 Loading and running need numpy and safetensors, not torch: a host that only runs policy nodes (numpy or
 onnxruntime backend) does without it. Torch is imported only to write a bundle (`export`); core builds torch
 modules of a loaded agent where it wants them (core.networks.agent_modules: evaluation, the ONNX export).
@@ -21,12 +26,18 @@ from safetensors.numpy import load as st_load
 
 from moma_ac.util.errors import MomaError
 from moma_ac.util.io import atomic_write_json, new_temp_dir, replace_dir
+from moma_ac.deploy.files import FileRefused, confined_path, read_bounded
 from moma_ac.deploy.omega import validate as validate_omega
 from moma_ac.deploy.taskspec import AgentSpec, TaskSpec, check_observation, clip_bounds, clip_observation
 
 FORMAT = "moma-policy-bundle"
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
+# Caps on what a loader reads, checked before reading. The shipped bundles' largest weights file is 282,116 bytes
+# and largest manifest 9,125 (256-256 networks; an ONNX file is about the same size as its safetensors): the caps
+# leave ~100x for larger networks (32 MiB holds a 2048-2048 actor) and stop a link to a huge file at once.
+MAX_FILE_BYTES = 32 << 20
+MAX_MANIFEST_BYTES = 1 << 20
 
 
 class BundleError(MomaError):
@@ -48,8 +59,8 @@ def sha256(data: bytes) -> str:
 def is_bundle(path: str | Path) -> bool:
     """Whether `path` is a directory whose manifest.json says it is a bundle (its format is FORMAT)."""
     try:
-        m = json.loads((Path(path) / MANIFEST).read_bytes())
-    except (OSError, ValueError):
+        m = json.loads(read_bounded(confined_path(path, MANIFEST, "bundle"), MAX_MANIFEST_BYTES, "bundle"))
+    except (OSError, ValueError, MomaError):
         return False
     return isinstance(m, dict) and m.get("format") == FORMAT
 
@@ -138,13 +149,99 @@ def record_metrics(bundle: str | Path, metrics: dict, front: list) -> None:
     atomic_write_json(Path(bundle) / MANIFEST, m)
 
 
-def read_manifest(bundle: str | Path) -> dict:
+def read_manifest(bundle: str | Path, trusted_keys=None, max_bytes: int = MAX_MANIFEST_BYTES) -> dict:
+    """The bundle's manifest, checked (parse_manifest), read bounded and confined; with `trusted_keys` (a
+    signing.TrustedKeys) refused unless signed by one of them (signing.SignatureError)."""
     path = Path(bundle) / MANIFEST
     if not Path(bundle).is_dir():
         raise BundleError(f"bundle {str(bundle)!r} is not a directory")
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():
         raise BundleError(f"bundle {str(bundle)!r} has no {MANIFEST}")
-    return parse_manifest(path.read_bytes(), str(path))
+    m = parse_manifest(_read_file(bundle, MANIFEST, max_bytes, f"bundle {str(bundle)!r}"), str(path))
+    _verify_signature(m, trusted_keys, str(path))
+    return m
+
+
+def _read_file(bundle: str | Path, name: str, max_bytes: int, what: str) -> bytes:
+    """A file of the bundle by its manifest name: a plain name, inside the bundle directory, a regular file of at
+    most max_bytes (BundleError otherwise, before a byte is read)."""
+    try:
+        return read_bounded(confined_path(bundle, name, what), max_bytes, what)
+    except FileRefused as e:
+        raise BundleError(str(e)) from None
+
+
+def _verify_signature(m: dict, trusted_keys, where: str) -> None:
+    if trusted_keys is not None:
+        from moma_ac.deploy.signing import verify_manifest
+        verify_manifest(m, trusted_keys, where)
+
+
+def verify_weights_message(manifest_json: str | bytes, data: bytes, agent: int, task_id: str | None = None,
+                           trusted_keys=None, max_bytes: int = MAX_FILE_BYTES, where: str = "policy_weights"):
+    """What a policy node does with a PolicyWeights message (moma_common.weights sends a bundle's manifest.json,
+    signature included, and one agent's file): sizes capped before anything is parsed, the manifest checked, its
+    signature verified against `trusted_keys` (when given), the file checked against the entry of `agent` (sha256,
+    format, shapes) and the task. Returns (manifest, AgentPolicy); BundleError / signing.SignatureError naming
+    the problem otherwise. The signature binds each file to its agent index: agent 1's file sent as agent 0's
+    fails on the sha256 of entry 0, and a manifest relabelled to match fails on the signature."""
+    if len(manifest_json) > MAX_MANIFEST_BYTES:
+        raise BundleError(f"{where}: manifest of {len(manifest_json)} bytes, more than the cap of {MAX_MANIFEST_BYTES}")
+    if len(data) > max_bytes:
+        raise BundleError(f"{where}: weights of {len(data)} bytes, more than the cap of {max_bytes}")
+    m = parse_manifest(manifest_json, where)
+    _verify_signature(m, trusted_keys, where)
+    agent_entry(m, agent, task_id)
+    return m, agent_from_bytes(m, agent, bytes(data), f"{where} agent_{agent}")
+
+
+def weights_files(bundle: str | Path, max_file_bytes: int = MAX_FILE_BYTES) -> tuple[str, list[bytes]]:
+    """(manifest.json's text, [agent i's safetensors bytes]) of a bundle, read bounded and confined: what a
+    PolicyWeights message per agent carries (moma_common.weights)."""
+    where = f"bundle {str(bundle)!r}"
+    text = _read_file(bundle, MANIFEST, MAX_MANIFEST_BYTES, where)
+    m = parse_manifest(text, str(Path(bundle) / MANIFEST))
+    files = [_read_file(bundle, agent_entry(m, i)["weights"], max_file_bytes, f"{where} agent {i}")
+             for i in range(len(m["agents"]))]
+    return text.decode("utf-8"), files
+
+
+def onnx_file(bundle: str | Path, manifest: dict, index: int, max_bytes: int = MAX_FILE_BYTES) -> Path:
+    """The path of agent `index`'s ONNX file as its manifest entry names it, confined to the bundle directory and
+    checked for size (BundleError: no ONNX entry, a name like ../x, a link out, too large)."""
+    entry = agent_entry(manifest, index).get("onnx")
+    if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
+        raise BundleError(f"bundle {str(bundle)!r} has no ONNX file for agent {index} (moma-export --onnx)")
+    where = f"bundle {str(bundle)!r} agents[{index}].onnx"
+    try:
+        path = confined_path(bundle, entry["file"], where)
+        size = path.stat().st_size if path.is_file() else None
+    except (FileRefused, OSError) as e:
+        raise BundleError(str(e)) from None
+    if size is None:
+        raise BundleError(f"{where}: {entry['file']!r} is not a regular file in the bundle")
+    if size > max_bytes:
+        raise BundleError(f"{where}: {entry['file']!r} is {size} bytes, more than the cap of {max_bytes}")
+    return path
+
+
+def sign(bundle: str | Path, private_key_path: str | Path) -> str:
+    """Sign a bundle in place with the Ed25519 key at `private_key_path` (mode 0600): every agent's weights are
+    verified first (and its ONNX file's sha256 where it has one), then the manifest gains its signature (atomic
+    write). Returns the key_id."""
+    from moma_ac.deploy import signing
+
+    key = signing.load_private_key(private_key_path)
+    m = read_manifest(bundle)
+    for i in range(len(m["agents"])):
+        load_agent(bundle, i)
+        if (entry := m["agents"][i].get("onnx")) is not None:
+            data = _read_file(bundle, onnx_file(bundle, m, i).name, MAX_FILE_BYTES, f"bundle {str(bundle)!r}")
+            if sha256(data) != entry.get("sha256"):
+                raise BundleError(f"{entry['file']}: sha256 does not match the manifest (file changed or corrupt)")
+    signed = signing.sign_manifest(m, key)
+    atomic_write_json(Path(bundle) / MANIFEST, signed)
+    return signed[signing.SIGNATURE]["key_id"]
 
 
 def parse_manifest(text: bytes | str, where: str) -> dict:
@@ -341,14 +438,18 @@ class AgentPolicy:
         return np.zeros(self.input_obs_dim + self.omega_dim, dtype=np.float32), hidden, layer(*self.layers[-1])
 
 
-def load_agent(bundle: str | Path, index: int, task_id: str | None = None) -> AgentPolicy:
-    """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only)."""
-    m = read_manifest(bundle)
+def load_agent(bundle: str | Path, index: int, task_id: str | None = None, *, trusted_keys=None,
+               max_file_bytes: int = MAX_FILE_BYTES, manifest: dict | None = None) -> AgentPolicy:
+    """Verify and load agent `index` of a bundle (reads manifest.json and agent_<index>.safetensors only, each
+    bounded and confined; with `trusted_keys`, only a manifest signed by one of them). `manifest`: one
+    read_manifest already read and verified (load_team reads it once)."""
+    m = manifest if manifest is not None else read_manifest(bundle, trusted_keys)
     entry = agent_entry(m, index, task_id)
     path = Path(bundle) / entry["weights"]
-    if not path.is_file():
+    if not path.exists() and not path.is_symlink():
         raise BundleError(f"bundle is missing weights file {path.name!r} for agent {index}")
-    return agent_from_bytes(m, index, path.read_bytes(), path.name)
+    data = _read_file(bundle, entry["weights"], max_file_bytes, f"bundle {str(bundle)!r} agent {index}")
+    return agent_from_bytes(m, index, data, path.name)
 
 
 def agent_entry(m: dict, index: int, task_id: str | None = None) -> dict:
@@ -410,10 +511,12 @@ def _network_layers(tensors: dict, dims: tuple[int, ...], name: str) -> tuple:
                   np.ascontiguousarray(tensors[f"{layer}.bias"], dtype=np.float32)) for layer in layer_names)
 
 
-def load_team(bundle: str | Path) -> list[AgentPolicy]:
-    """Verify and load every agent of a bundle: [agent 0, agent 1, ...], each `policy(obs_i, omega) -> action`."""
-    m = read_manifest(bundle)
-    return [load_agent(bundle, i) for i in range(len(m["agents"]))]
+def load_team(bundle: str | Path, *, trusted_keys=None, max_file_bytes: int = MAX_FILE_BYTES) -> list[AgentPolicy]:
+    """Verify and load every agent of a bundle: [agent 0, agent 1, ...], each `policy(obs_i, omega) -> action`.
+    All or nothing: a bundle one agent cannot load is refused for the whole team (what the sim checks before it
+    announces a bundle, so a team never splits between two bundles)."""
+    m = read_manifest(bundle, trusted_keys)
+    return [load_agent(bundle, i, manifest=m, max_file_bytes=max_file_bytes) for i in range(len(m["agents"]))]
 
 
 def team_policy(agents: list[AgentPolicy], per_message: bool = False):

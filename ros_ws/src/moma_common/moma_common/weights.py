@@ -8,16 +8,16 @@ from pathlib import Path
 from moma_ac.deploy import bundle as bundles
 
 
-def messages(bundle: str | Path) -> list:
-    """One PolicyWeights per agent of `bundle`, each verified first (sha256, format, shapes: load_agent)."""
+def messages(bundle: str | Path, trusted_keys=None) -> list:
+    """One PolicyWeights per agent of `bundle`, each verified first as its receiver will verify it
+    (bundles.verify_weights_message: caps, sha256, format, shapes; the signature against `trusted_keys` when given).
+    manifest_json is manifest.json byte for byte, its signature included: a receiver checks it the same way."""
     from moma_interfaces.msg import PolicyWeights
 
-    m = bundles.read_manifest(bundle)
-    manifest_json = (Path(bundle) / bundles.MANIFEST).read_text()
+    manifest_json, files = bundles.weights_files(bundle)
     out = []
-    for i, entry in enumerate(m["agents"]):
-        bundles.load_agent(bundle, i)
-        data = (Path(bundle) / entry["weights"]).read_bytes()
+    for i, data in enumerate(files):
+        m, _ = bundles.verify_weights_message(manifest_json, data, i, trusted_keys=trusted_keys, where=str(bundle))
         out.append(PolicyWeights(source=str(Path(bundle).resolve()), agent=i, manifest_json=manifest_json,
-                                 sha256=entry["sha256"], safetensors=data))
+                                 sha256=m["agents"][i]["sha256"], safetensors=data))
     return out
