@@ -1,6 +1,6 @@
 """Omega feedback that tells the truth (issue 38 item 5), with real processes on a private ROS_DOMAIN_ID: the sim
 (omega's owner) publishes its verdict on every request (preference_verdict: accepted, or refused with the reason),
-moma-pref waits for it and exits non-zero with the sim's reason, `moma-stack up --preference` checks omega against
+moma-pref waits for it and exits non-zero with the sim's reason, `moma-stack up --omega` checks omega against
 the bundle before starting anything, and a sim started with a bad omega exits 2 with one line. One rule on every
 path (moma_ac.deploy.omega.validate): a point of the simplex, refused otherwise, never normalised.
 
@@ -95,7 +95,7 @@ def test_moma_stack_checks_preference_against_the_bundle_before_starting_anythin
         r = subprocess.run([str(BIN / "moma-stack"), "up", str(SHIPPED), "--omega", *bad],
                            capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
         assert r.returncode == 2, r.stdout + r.stderr
-        assert r.stderr.startswith("moma-stack: error: --preference: ") and reason in r.stderr, r.stderr
+        assert r.stderr.startswith("moma-stack: error: --omega: ") and reason in r.stderr, r.stderr
         assert "[stack] started" not in r.stdout and "Traceback" not in r.stderr, r.stdout + r.stderr
 
 
