@@ -52,7 +52,7 @@ def cpu_per_step(before: dict, after: dict, steps: int) -> str:
 
 
 def run_stack(bundle: str, task: str, mode: str, seconds: float, n_agents: int) -> dict:
-    stack = Stack(["--task", task, "--bundle", bundle, "--mode", mode, "--max-episode-steps", "1000000"], "moma_bench")
+    stack = Stack([bundle, "--task", task, "--mode", mode, "--max-episode-steps", "1000000"], "moma_bench")
     diag, executor = stack.diag, stack.executor
     try:
         first, candidate = None, None
@@ -133,7 +133,7 @@ class AnswerLatency:
 def run_realtime(bundle: str, task: str, seconds: float, n_agents: int, action_timeout: float | None) -> dict:
     """The realtime stack for `seconds` after a warm-up (every agent answering, then 3 s): steps, the sim's misses
     over that window, the answers' latency."""
-    args = ["--task", task, "--bundle", bundle, "--mode", "realtime", "--max-episode-steps", "1000000"]
+    args = [bundle, "--task", task, "--mode", "realtime", "--max-episode-steps", "1000000"]
     if action_timeout is not None:
         args += ["--action-timeout", str(action_timeout)]
     stack = Stack(args, "moma_bench")

@@ -85,7 +85,7 @@ def main() -> None:
     n = len(bundles.read_manifest(a.bundle)["agents"])
     tmp = Path(tempfile.mkdtemp(prefix="moma-soak-"))
     sources = [messages(a.bundle), messages(second_bundle(task, tmp / "bundle_b"))]
-    stack = Stack(["--bundle", a.bundle, "--mode", a.mode, "--episodes", "0"], "moma_soak",
+    stack = Stack([a.bundle, "--mode", a.mode, "--episodes", "0"], "moma_soak",
                   log=open(tmp / "stack.log", "w"))
     node, executor, diag = stack.node, stack.executor, stack.diag
     pref_pub = node.create_publisher(Float32MultiArray, graph.preference_topic(graph.DEFAULT_NAMESPACE), graph.LATCHED)

@@ -50,6 +50,7 @@ from moma_interfaces.msg import AgentAction, ObjectiveVector
 PAGE = Path(__file__).with_name("dashboard_page")
 LAST_EPISODES = 20
 VERDICT_WAIT_S = 5.0  # POST /preference waits this long for the sim's verdict
+RESEND_S = 0.5  # ... sending the request again (same id) this often until it comes
 MAX_BODY = 4096  # bytes of a request body: {"omega": [...]} is tens; a 300 MB body was read whole before
 TOKEN_COOKIE = "moma_dashboard_token"
 OFFLINE_EPISODE_STEPS = 1000  # moma-eval's and training's evaluation episodes (the paper's 1000)
@@ -158,11 +159,14 @@ class DashboardNode(Node):
         """Ask the sim for omega (a request id'd preference message) and wait (an HTTP thread; the ROS callbacks
         run in the main thread) for its verdict: the verdict (graph.verdict's fields), or None after `wait` s."""
         rid = f"{self.request_prefix}{uuid.uuid4().hex[:12]}"
-        self.pref_pub.publish(graph.preference_request(omega, rid))
+        request = graph.preference_request(omega, rid)
         deadline = time.monotonic() + wait
         with self.verdict_cond:
+            # the sim reads `preference` best effort (publishers of every QoS match): a sample can be lost, so the
+            # request is sent again with its id until the verdict comes (the sim judges an id once), as moma-pref
             while rid not in self.verdicts and time.monotonic() < deadline:
-                self.verdict_cond.wait(deadline - time.monotonic())
+                self.pref_pub.publish(request)
+                self.verdict_cond.wait(min(RESEND_S, deadline - time.monotonic()))
             return self.verdicts.pop(rid, None)
 
 
