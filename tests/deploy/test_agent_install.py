@@ -1,6 +1,9 @@
 """The agent host's install (issue 41): `pip install "./training[agent]"` into a fresh virtualenv gives a
 process that loads, verifies and runs a shipped bundle's team, in numpy and in onnxruntime, with neither torch
-nor MuJoCo installed."""
+nor MuJoCo installed; and verifies signatures there (issue 37: cryptography is in the base install, the shipped
+key is package data): the shipped bundle against the shipped key, a bundle signed with another key against its
+.pub, and refuses a changed one."""
+import json
 import shutil
 import subprocess
 import sys
@@ -24,6 +27,19 @@ for i, agent in enumerate(team):
     assert a.shape == (agent.spec.act_dim,) and np.abs(a - b).max() < 1e-5, (a, b)
     print(f"agent {i}: {agent.spec.name} action {np.round(a, 3).tolist()}")
 print("team ran without torch and MuJoCo")
+from moma_ac.deploy import bundle as bundles, signing
+from moma_ac.deploy.signing import SignatureError
+shipped, public = sys.argv[2], sys.argv[3]
+assert len(moma_ac.load_team(shipped, trusted_keys=signing.shipped_keys())) == 2
+assert len(moma_ac.load_team(bundle, trusted_keys=signing.load_trusted_keys(public))) == 2
+for refused in (signing.shipped_keys(), signing.default_trust()):  # signed by another key / changed since
+    try:
+        moma_ac.load_team(bundle if refused.required else sys.argv[4], trusted_keys=refused)
+    except SignatureError as e:
+        print("refused:", e)
+    else:
+        raise AssertionError("accepted")
+print("signatures verified without torch")
 """
 
 
@@ -40,8 +56,17 @@ def test_the_agent_extra_runs_a_bundle_without_torch_or_mujoco(tmp_path):
     bundle = tmp_path / "bundle"
     shutil.copytree(REPO / "bundles" / "HalfCheetah-2x3", bundle)
     export_bundle(bundle)
-    run = subprocess.run([str(py), "-c", RUN_TEAM, str(bundle)], cwd=tmp_path,
+    from moma_ac.deploy import bundle as bundles, signing
+    private, public = signing.write_key_pair(tmp_path / "keys", "lab")
+    bundles.sign(bundle, private)  # after the ONNX files: the signature covers them
+    changed = shutil.copytree(REPO / "bundles" / "HalfCheetah-2x3", tmp_path / "changed")
+    manifest = json.loads((changed / "manifest.json").read_text())
+    manifest["agents"][0]["observation_clip"][0][0] = -1.0
+    (changed / "manifest.json").write_text(json.dumps(manifest))
+    run = subprocess.run([str(py), "-c", RUN_TEAM, str(bundle), str(REPO / "bundles" / "HalfCheetah-2x3"), str(public),
+                          str(changed)], cwd=tmp_path,
                          capture_output=True, text=True, timeout=120)
     print(freeze, run.stdout)
     assert run.returncode == 0, run.stderr[-3000:]
     assert "team ran without torch and MuJoCo" in run.stdout
+    assert "signatures verified without torch" in run.stdout and run.stdout.count("refused:") == 2

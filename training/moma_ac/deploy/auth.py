@@ -68,7 +68,7 @@ def _texts(xs) -> bytes:
 
 
 def _floats(values, dtype: str) -> bytes:
-    a = np.ascontiguousarray(np.asarray(values, dtype=np.float64).ravel(), dtype=dtype)
+    a = np.asarray(values, dtype=dtype).ravel()  # float32 values of a float32[] field encode as they arrived
     return struct.pack(">I", a.size) + a.tobytes()
 
 
@@ -108,7 +108,7 @@ def tag_input(topic: str, stamp_ns: int, sender: str, payload: bytes) -> bytes:
 
 
 def tag(key: bytes, topic: str, stamp_ns: int, sender: str, payload: bytes) -> bytes:
-    return hmac.new(key, tag_input(topic, stamp_ns, sender, payload), hashlib.sha256).digest()
+    return hmac.digest(key, tag_input(topic, stamp_ns, sender, payload), "sha256")  # one-shot: OpenSSL's fast path
 
 
 def _b64(b: bytes) -> str:
