@@ -239,8 +239,8 @@ def test_ctrl_c_mid_stepping_exits_cleanly(ros, actor_and_bundle):
 
 def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
     _, path = actor_and_bundle
-    env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "PYTHONUNBUFFERED": "1"}
-    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    env = {**os.environ, "ROS_DOMAIN_ID": str(fresh_domain_id()), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+           "PYTHONUNBUFFERED": "1"}
     stack = subprocess.Popen([str(BIN / "moma-stack"), "up", "--task", "HalfCheetah-2x3", str(path)],
                              env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     lines, victim = [], None
@@ -252,8 +252,8 @@ def test_stack_launcher_reports_which_process_died(actor_and_bundle, tmp_path):
             if line.startswith("[stack] started agent_1 (pid "):
                 victim = int(line.split("pid ")[1].rstrip(")\n"))
         assert victim, lines
-        # the stack runs where ROS puts it and says so: the user's domain, ROS's default discovery range
-        assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET" in lines[0], lines[0]
+        # the stack runs where ROS puts it and says so (ROS's defaults: test_user_path, in a namespace of its own)
+        assert f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST" in lines[0], lines[0]
         time.sleep(2.0)  # let it run a moment (not a synchronisation: any time would do)
         os.kill(victim, signal.SIGKILL)
         rest, _ = stack.communicate(timeout=60)
