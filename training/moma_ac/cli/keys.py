@@ -1,7 +1,9 @@
 """moma-keys: the keys of a stack. `sign-key` makes an Ed25519 key pair that signs bundles (moma-export --sign
 KEY; nodes trust its .pub); `keystore` makes one HMAC key per node (every message that changes what the robot does
 carries a tag from its sender's key); `share` copies the keys one host needs (its nodes' own and those of the
-senders they check) out of a keystore. Every key file is written mode 0600 and never replaced."""
+senders they check) out of a keystore. Every key file is written mode 0600 and never replaced.
+`moma-keys sign-key --out DIR [--name NAME]`; `moma-keys keystore [BUNDLE] --out DIR [--nodes NODE,...]`;
+`moma-keys share KEYSTORE --nodes NODE,... --out DIR` (each subcommand's --help says more)."""
 from __future__ import annotations
 
 import argparse
