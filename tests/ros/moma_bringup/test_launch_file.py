@@ -98,3 +98,18 @@ def test_launch_file_starts_the_nodes_moma_stack_starts(monkeypatch):
             assert stack_params.pop("autostart") is False and "autostart" not in params
             assert params == stack_params, (params, stack_params)
             assert params["bundle"] == str(REPO / "bundles" / "HalfCheetah-2x3")
+
+
+def test_launch_file_passes_frame_prefix_and_publish_clock_as_moma_stack_does(monkeypatch):
+    """A second stack on one domain: its own TF prefix and no /clock, from either launcher (issue 39 item 2)."""
+    monkeypatch.chdir(REPO)
+    launched = launched_nodes(monkeypatch, bundle="bundles/HalfCheetah-2x3", namespace="/robot2", frame_prefix="r2/",
+                              publish_clock="false")
+    started = stack_nodes(monkeypatch, ["bundles/HalfCheetah-2x3", "--namespace", "/robot2", "--frame-prefix", "r2/",
+                                        "--no-clock"])
+    (sim,) = [n for n in launched if n["name"] == "sim"]
+    (stack_sim,) = [n for n in started if n["name"] == "sim"]
+    assert sim["parameters"][0]["frame_prefix"] == stack_sim["parameters"]["frame_prefix"] == "r2/"
+    assert sim["parameters"][0]["publish_clock"] is stack_sim["parameters"]["publish_clock"] is False
+    default = launched_nodes(monkeypatch, bundle="bundles/HalfCheetah-2x3", namespace="/robot2")[0]["parameters"][0]
+    assert "frame_prefix" not in default and "publish_clock" not in default  # the sim's own defaults
