@@ -4,6 +4,8 @@ import json
 import os
 import shutil
 
+import pytest
+
 from conftest import REPO, run_cli
 from moma_ac.deploy import auth, bundle, signing
 
@@ -42,3 +44,23 @@ def test_a_keystore_from_a_bundle_and_a_hosts_share(tmp_path):
     _one_line_error(run_cli("moma-keys", "keystore", "--out", tmp_path / "ks3"), "name the nodes")
     _one_line_error(run_cli("moma-keys", "keystore", "--out", tmp_path / "ks3", "--nodes", "a-b"), "node names")
     _one_line_error(run_cli("moma-keys", "keystore", "--out", tmp_path / "ks", "--nodes", "sim"), "will not replace")
+
+
+def test_onnx_files_added_to_a_signed_bundle_are_signed_with_it(tmp_path):
+    """`moma-export BUNDLE --onnx --sign KEY` signs after writing the ONNX files, so their sha256 is covered; --onnx
+    alone on a signed bundle says the signature no longer verifies (and it does not)."""
+    private, public = signing.write_key_pair(tmp_path / "keys", "lab")
+    lab = signing.load_trusted_keys(public)
+    hc = shutil.copytree(REPO / "bundles" / "HalfCheetah-2x3", tmp_path / "hc")
+    both = run_cli("moma-export", hc, "--onnx", "--sign", private)
+    assert both.returncode == 0, both.stderr
+    m = bundle.read_manifest(hc, trusted_keys=lab)
+    assert all("onnx" in a for a in m["agents"])
+    assert bundle.onnx_file(hc, m, 1) == (hc / "agent_1.onnx").resolve()
+    m["agents"][1]["onnx"]["sha256"] = "0" * 64
+    (hc / "manifest.json").write_text(json.dumps(m))
+    with pytest.raises(signing.SignatureError, match="bad signature"):
+        bundle.read_manifest(hc, trusted_keys=lab)
+    shipped = shutil.copytree(REPO / "bundles" / "HalfCheetah-2x3", tmp_path / "shipped")
+    onnx_only = run_cli("moma-export", shipped, "--onnx")
+    assert onnx_only.returncode == 0 and "no longer verifies" in onnx_only.stdout, onnx_only.stdout + onnx_only.stderr
