@@ -95,8 +95,9 @@ def add_onnx(args) -> int:
     """`moma-export BUNDLE --onnx` / `--sign KEY`: the bundle verified, then its ONNX files written into it and/or
     its manifest signed (after the ONNX files: the signature covers their sha256)."""
     if not (args.onnx or args.sign) or args.out or args.evaluate or args.force:
-        raise MomaError(f"{args.run} is a bundle: moma-export BUNDLE takes --onnx (it writes agent_<i>.onnx into "
-                        "the bundle) and --sign KEY only; --out, --evaluate and --force are for exporting a run")
+        raise MomaError(f"{args.run} is a bundle: moma-export BUNDLE takes --onnx only (it writes agent_<i>.onnx into "
+                        "the bundle), --sign KEY (it signs the bundle) or both; --out, --evaluate and --force are for "
+                        "exporting a run")
     manifest = bundle.read_manifest(args.run)
     for i in range(len(manifest["agents"])):
         bundle.load_agent(args.run, i)  # every agent's weights verified before anything is written
