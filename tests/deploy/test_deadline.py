@@ -90,3 +90,44 @@ def test_before_the_first_answer_every_tick_is_a_miss_and_counts_are_per_agent()
     assert isinstance(d.tick(4), np.ndarray)
     with pytest.raises(ValueError):
         Deadlines(2, periods=0)
+
+
+def test_a_dead_agent_is_held_for_hold_periods_then_gets_the_safe_action():
+    """Issue 37 item 5, by ticks: agent 1 answers up to observation 4 and then never again. Its last answer is
+    applied at tick 4, held at tick 5 (hold_periods 1), and tick 6 = 4 + hold_periods + 1 applies the safe action,
+    until it answers in time again."""
+    d = Deadlines(2, periods=1, hold_periods=1)
+    kinds = []
+    for k in range(10):
+        d.answer(0, k, next_tick=k)
+        if k <= 4 or k >= 8:
+            d.answer(1, k, next_tick=k)
+        d.tick(k)
+        kinds.append(int(d.commands()[1]))
+        assert d.commands()[0] == Deadlines.APPLY
+    A, H, S = Deadlines.APPLY, Deadlines.HOLD, Deadlines.SAFE
+    assert kinds == [A, A, A, A, A, H, S, S, A, A]
+
+
+@pytest.mark.parametrize("hold, expected", [(0, [2, 2, 2, 2]), (1, [1, 2, 2, 2]), (2, [1, 1, 2, 2]), (3, [1, 1, 1, 2])])
+def test_hold_periods_bound_how_long_a_last_command_is_held(hold, expected):
+    d = Deadlines(1, periods=1, hold_periods=hold)
+    d.answer(0, 0, next_tick=0)
+    d.tick(0)
+    got = []
+    for k in range(1, 5):  # no answer after observation 0: misses 1, 2, 3, 4 in a row
+        d.tick(k)
+        got.append(int(d.commands()[0]))  # 1 = HOLD, 2 = SAFE
+    assert got == expected
+
+
+def test_all_answered_waits_for_every_agent_s_answer_to_the_current_observation():
+    d = Deadlines(3)
+    assert not d.all_answered(0)
+    d.answer(0, 0, next_tick=0)
+    d.answer(2, 0, next_tick=0)
+    assert not d.all_answered(0)
+    d.answer(1, 0, next_tick=0)
+    assert d.all_answered(0) and not d.all_answered(1)
+    with pytest.raises(ValueError, match="hold_periods >= 0"):
+        Deadlines(1, hold_periods=-1)

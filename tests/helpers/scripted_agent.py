@@ -1,13 +1,17 @@
 """A test agent (not a production node): answers agent --agent's observations with zero control, by a script of
 ticks. Observation n (its stamp / control_dt) is, by n % --modulus: in --absent, never answered; in --late,
 answered one tick late (when observation n + 1 arrives, i.e. after the tick that applied it ran); else answered
-at once. So the sim's misses of this agent are known by ticks, whatever the timing.
+at once. So the sim's misses of this agent are known by ticks, whatever the timing. --control C answers observation n
+with (-1)^n C on every joint instead of zero (so a held command shows), --die-after N SIGKILLs the process right
+after it answered observation N (an agent killed mid-run, at a known tick).
 
     python tests/helpers/scripted_agent.py --task HalfCheetah-2x3 --agent 1 --modulus 3 --absent 0 --late 1
 """
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -27,6 +31,8 @@ def main() -> None:
     p.add_argument("--late", type=int, nargs="*", default=[], help="residues answered one tick late")
     p.add_argument("--omega", type=float, nargs="+", default=[0.5, 0.5])
     p.add_argument("--control-qos", choices=graph.CONTROL_QOS, default="best_effort")
+    p.add_argument("--control", type=float, default=0.0, help="answer observation n with (-1)^n x this")
+    p.add_argument("--die-after", type=int, default=-1, help="SIGKILL itself after answering this observation")
     a = p.parse_args()
     spec = task_spec(a.task)
     joints = list(spec.agents[a.agent].actuated_joints)
@@ -37,8 +43,9 @@ def main() -> None:
     pending = []  # the late answer, sent when the next observation comes
 
     def answer(obs: AgentObservation) -> AgentAction:
+        n = observation_of(graph.stamp_to_ns(obs.header.stamp), spec.control_dt)
         return AgentAction(header=obs.header, sim_run=obs.sim_run, name=joints, preference=a.omega,
-                           control=[0.0] * len(joints))
+                           control=[a.control * (-1) ** n] * len(joints))
 
     def on_observation(obs: AgentObservation) -> None:
         n = observation_of(graph.stamp_to_ns(obs.header.stamp), spec.control_dt)
@@ -50,6 +57,9 @@ def main() -> None:
             pending.append(answer(obs))
             return
         pub.publish(answer(obs))
+        if n == a.die_after:
+            print(f"answered observation {n}: killing myself", flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)
 
     node.create_subscription(AgentObservation, graph.observation_topic(graph.RELATIVE, a.agent), on_observation, qos)
     ex = SingleThreadedExecutor()

@@ -21,14 +21,15 @@ def test_levels_go_error_and_stale_and_back_to_ok(ros, actor_and_bundle):
     lis.wait_for(level("sim/agent_1", OK), 15, "agent 1 OK in the sim's view")
     lis.wait_for(level("agent_1_policy", OK), 15, "agent 1's own status OK")
     agent_1 = procs.procs["agent_1"]
-    os.kill(agent_1.pid, signal.SIGSTOP)  # agent 1 stops answering: the sim steps on with zero torque for it
+    os.kill(agent_1.pid, signal.SIGSTOP)  # agent 1 stops answering: the sim steps on with the safe action for it
     try:
-        lis.wait_for(level("sim/agent_1", ERROR), 15, "ERROR for agent 1 (repeated deadline misses)")
+        lis.wait_for(level("sim/agent_1", ERROR), 15, "ERROR for agent 1 (its safe action)")
         assert lis.levels["sim/agent_0"] == OK
     finally:
         os.kill(agent_1.pid, signal.SIGCONT)
     lis.wait_for(level("sim/agent_1", OK), 20, "OK again once agent 1 answers again")
-    assert int(lis.diag["sim/agent_1"]["deadline_misses"]) >= 3  # the lifetime count stays, the level recovers
+    # the lifetime counts stay, the level recovers (ERROR came with the first missed answer: the safe action)
+    assert int(lis.diag["sim/agent_1"]["deadline_misses"]) >= 1 and int(lis.diag["sim/agent_1"]["safe_stops"]) >= 1
 
     pause = lis.node.create_client(SetBool, "/moma/sim/pause")
     assert pause.wait_for_service(timeout_sec=20)

@@ -86,7 +86,8 @@ def test_one_stack_tree_reaches_every_link_from_world(ros, actor_and_bundle):
     procs, lis = ros
     _, path = actor_and_bundle
     rec = TfRecorder(lis.node, [])
-    procs.start("stack", [str(BIN / "moma-stack"), "up", str(path), "--only", "sim", "--mode", "realtime",
+    # realtime: TF moves once the agents answer (the sim never steps without them)
+    procs.start("stack", [str(BIN / "moma-stack"), "up", str(path), "--mode", "realtime",
                           "--max-episode-steps", "100000"])
     lis.wait_for(lambda: rec.count("") >= 5, 60, "the sim's /tf")
     late = TfRecorder(lis.node, ["/moma"])  # joins after the sim published its URDF and static transforms
@@ -101,8 +102,8 @@ def test_two_stacks_have_disjoint_complete_trees_and_one_monotone_clock(ros, act
     _, path = actor_and_bundle
     rec = TfRecorder(lis.node, STACKS)
     for ns, flags in STACKS.items():
-        # realtime without agents: each sim steps at the control rate (zero torque), which is all TF needs
-        procs.start(f"stack_{ns.strip('/')}", [str(BIN / "moma-stack"), "up", str(path), "--only", "sim",
+        # realtime: each stack steps at the control rate once its agents answer (a sim never steps without them)
+        procs.start(f"stack_{ns.strip('/')}", [str(BIN / "moma-stack"), "up", str(path),
                                    "--namespace", ns, "--mode", "realtime", "--realtime-factor", "2",
                                    "--max-episode-steps", "100000", *flags])
     for ns, prefix in PREFIX.items():

@@ -26,9 +26,10 @@ def test_misses_are_exactly_the_ticks_without_an_answer_in_time(ros, actor_and_b
                  all(lis.node.count_subscribers(f"/moma/agent_{i}/observation") >= 1 for i in range(2)), 60,
                  "both agents subscribed")
     procs.start("sim", sim_cmd(mode="realtime", realtime_factor=0.25, episodes=0, max_episode_steps=STEPS))
-    # the start-up (the first ticks run before the agents have discovered the sim) ends with the first episode in
-    # which agent 0 missed nothing; from there on, five episodes
-    up = lambda: next((k for k, e in enumerate(lis.episodes) if e["deadline_misses"][0] == 0), None)
+    # the start-up ends with the first episode in which agent 0 missed nothing; five episodes from the one after
+    # it (the sim's first tick waits for every agent's answer to observation 0, which agent 1 gives late: the
+    # first episode then has one miss fewer)
+    up = lambda: next((k + 1 for k, e in enumerate(lis.episodes) if e["deadline_misses"][0] == 0), None)
     lis.wait_for(lambda: up() is not None and len(lis.episodes) >= up() + 5, 120, "five realtime episodes after start-up")
     episodes = lis.episodes[up():up() + 5]
     assert episodes[0]["mode"] == "realtime" and all(e["steps"] == STEPS for e in episodes)

@@ -6,8 +6,12 @@ sim time, `stamp_ns`). The answer to observation n is due at tick n, the next ti
 is applied: "the answer to tick k is due at tick k + 1". With a deadline of P periods (`deadline_periods`; 1 by
 default) an answer to observation n may still be applied at ticks n .. n + P - 1, while no newer answer came: that
 is how long a last command may be held. A miss is decided per agent per tick: at tick k the agent holds no answer
-to an observation of k - P + 1 .. k. What the sim applies on a miss (zero torque here; a hold-then-safe-action
-rule later) is the caller's; `misses_in_a_row` is what such a rule needs.
+to an observation of k - P + 1 .. k.
+
+What a tick applies per agent (`Deadlines.commands`): APPLY its answer when it did not miss; HOLD the last command
+applied for at most `hold_periods` missed ticks in a row (default 1); then SAFE, the safe action
+(moma_ac.deploy.safe_stop), until the agent answers in time again. So the last answer applied at tick k is held at
+ticks k + 1 .. k + hold_periods, and tick k + hold_periods + 1 applies the safe action.
 
 Lockstep has no ticks: it waits `action_timeout` seconds for every answer (`resolve_action_timeout`).
 """
@@ -55,10 +59,13 @@ class Deadlines:
 
     FRESH, LATE, STALE = "fresh", "late", "stale"
 
-    def __init__(self, n_agents: int, periods: int = 1):
-        if n_agents < 1 or periods < 1:
-            raise ValueError(f"need n_agents >= 1 and periods >= 1, got {n_agents}, {periods}")
-        self.periods = int(periods)
+    APPLY, HOLD, SAFE = 0, 1, 2  # what a tick applies per agent (`commands`)
+
+    def __init__(self, n_agents: int, periods: int = 1, hold_periods: int = 1):
+        if n_agents < 1 or periods < 1 or hold_periods < 0:
+            raise ValueError(f"need n_agents >= 1, periods >= 1 and hold_periods >= 0, got {n_agents}, {periods}, "
+                             f"{hold_periods}")
+        self.periods, self.hold_periods = int(periods), int(hold_periods)
         self.answered = np.full(n_agents, -1, dtype=np.int64)  # observation index of the answer held (-1: none)
         self.misses = np.zeros(n_agents, dtype=np.int64)  # lifetime misses
         self.misses_in_a_row = np.zeros(n_agents, dtype=np.int64)  # consecutive ticks without an answer in time
@@ -80,3 +87,14 @@ class Deadlines:
         self.misses += missed
         self.misses_in_a_row = np.where(missed, self.misses_in_a_row + 1, 0)
         return missed
+
+    def commands(self) -> np.ndarray:
+        """After `tick`: per agent APPLY (answered in time), HOLD (a miss, at most hold_periods in a row: the last
+        command applied stays) or SAFE (more misses in a row: the safe action)."""
+        return np.where(self.misses_in_a_row == 0, self.APPLY,
+                        np.where(self.misses_in_a_row <= self.hold_periods, self.HOLD, self.SAFE))
+
+    def all_answered(self, k: int) -> bool:
+        """Every agent holds an answer to observation k or later (a sim waits for this before its first tick, and
+        after an e-stop is released, so that it never steps on commands nobody gave)."""
+        return bool((self.answered >= k).all())

@@ -6,8 +6,11 @@ agent answered that stamp with the same omega (AgentAction.preference), or actio
 the missing agent), step.
 realtime: a timer at the control rate steps once per tick with each agent's answer held; the answer to the
 observation published at tick k is due at tick k + 1, where it is applied (action_timeout, default one period;
-moma_ac.deploy.deadline counts by ticks): an agent without an answer in time misses that tick and gets zero torque.
-Observations and actions are best effort, depth 1 there (control_qos), reliable in lockstep.
+moma_ac.deploy.deadline counts by ticks): an agent without an answer in time misses that tick; its last command is
+held for at most hold_periods missed ticks in a row, then it gets the safe action (safe_action: zero, damping,
+hold_pose; moma_ac.deploy.safe_stop) and /diagnostics says ERROR. Neither mode steps before every agent answered
+(start-up, and after an e-stop is released). ~/estop (std_srvs/SetBool) stops stepping at once, latched until
+released with false. Observations and actions are best effort, depth 1 there (control_qos), reliable in lockstep.
 
 The sim owns omega: parameter `preference` (set by `ros2 param set`, i.e. the SetParameters service, or
 by any publisher on `preference`, latched or volatile: `ros2 topic pub`, rqt, Foxglove, moma-pref) is
@@ -40,7 +43,7 @@ from visualization_msgs.msg import MarkerArray
 from moma_interfaces.msg import AgentAction, AgentObservation, EpisodeSummary, ObjectiveVector
 from std_srvs.srv import SetBool, Trigger
 
-from moma_ac.deploy import bundle as bundles, deadline, robot_model, scene
+from moma_ac.deploy import bundle as bundles, deadline, robot_model, safe_stop, scene
 import moma_ac
 from moma_ac.util.errors import MomaError
 from moma_ac.deploy.joint_state import JointStateEncoder, ObservationEncoder, preference_key, to_float64_field, validate_action
@@ -75,6 +78,13 @@ class SimNode(Node):
         self.episodes = p("episodes", 0, "episodes to run, then exit 0 (0 = forever)", low=0)
         self.realtime_factor = p("realtime_factor", 1.0, "realtime mode: control rate x this", low=1e-3, high=1e3)
         max_steps = p("max_episode_steps", 1000, "episode length (truncation)", low=1)
+        hold_periods = p("hold_periods", 1, "realtime: missed ticks in a row an agent's last command is held for, "
+                         "then the safe action (0 = the safe action at the first miss)", low=0, high=1000)
+        safe_kind = p("safe_action", "zero", "what an agent's joints get after hold_periods missed ticks (lockstep: "
+                      "for a missing answer): zero (no torque), damping (-safe_gain x joint velocity, clipped) or "
+                      "hold_pose (PD hold of the joint angles at the first safe tick)")
+        safe_gain = p("safe_gain", safe_stop.DAMPING_GAIN, "damping / hold_pose: control per rad/s of joint "
+                      "velocity", low=0.0, high=1e3)
         self.frame_prefix = p("frame_prefix", graph.frame_prefix(self.get_namespace()), "prefix of every TF frame id "
                               "(world, odom, base_link, the links), as robot_state_publisher's: by default '' in /moma, "
                               "else the namespace and a slash (robot2/ in /robot2), so that stacks have disjoint trees")
@@ -99,6 +109,11 @@ class SimNode(Node):
         self.period = self.spec.control_dt / self.realtime_factor  # realtime: wall seconds per tick
         self.action_timeout = deadline.resolve_action_timeout(self.action_timeout, self.mode, self.period)
         self.encoders = [ObservationEncoder(a, *self.env.joint_addresses()) for a in self.spec.agents]
+        try:
+            self.safe = [safe_stop.SafeAction(safe_kind, a.actuated_joints, *self.env.joint_addresses(), gain=safe_gain)
+                         for a in self.spec.agents]
+        except MomaError as e:
+            raise StartupError(str(e)) from None
         # messages built once and refilled every step (publish serialises synchronously): no per-step
         # construction, and the constant joint names are set once
         self.run_id = uuid.uuid4().hex[:12]
@@ -130,6 +145,8 @@ class SimNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.create_service(SetBool, "~/pause", self.on_pause)
+        self.estopped = False  # ~/estop: no stepping until released
+        self.create_service(SetBool, "~/estop", self.on_estop)
         self.counters = [Counters(graph.status_name(self, f"agent_{i}")) for i in range(n)]
         self.sim_counters = Counters(graph.status_name(self))
         self.done = Future()
@@ -168,7 +185,10 @@ class SimNode(Node):
         self.last_keys = [None] * n  # the omega (preference_key) of each agent's latest valid action
         self.actions = np.zeros((n, self.spec.act_dim))
         # realtime: which answer each agent holds and which tick it misses, counted by ticks
-        self.deadlines = deadline.Deadlines(n, deadline.deadline_periods(self.action_timeout, self.period))
+        self.deadlines = deadline.Deadlines(n, deadline.deadline_periods(self.action_timeout, self.period), hold_periods)
+        self.applied = np.zeros((n, self.spec.act_dim))  # the command each agent's joints got at the last step
+        self.safe_since = [None] * n  # the tick an agent's safe action began (None: it is not in its safe action)
+        self.waiting_for_agents = True  # realtime: no tick until every agent answered the current observation
         self.rate_window = (time.monotonic(), 0)
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
@@ -301,6 +321,7 @@ class SimNode(Node):
         acting = self.preference_key if self.mode == "lockstep" or agreed is None else agreed
         if not self.ep_segments or self.ep_segments[-1][1] != acting:
             self.ep_segments.append([self.ep_steps, acting])  # an omega switch inside the episode, shown as such
+        self.applied = actions.copy()  # what a held command repeats
         _, reward, term, trunc = self.env.step_arrays(actions)
         # the reward belongs to the step just taken: stamped with that step's sim time
         graph.ns_to_stamp(self.stamp_ns, self.reward_msg.header.stamp)
@@ -349,7 +370,7 @@ class SimNode(Node):
             self.try_step_lockstep(timed_out=False)
 
     def try_step_lockstep(self, timed_out: bool) -> None:
-        if self.paused:
+        if self.paused or self.estopped:
             return
         behind = [i for i, a in enumerate(self.answers) if a is not None and a[0] != self.preference_key]
         if behind and not timed_out:
@@ -368,11 +389,12 @@ class SimNode(Node):
             if a is None:
                 self.counters[i].count("deadline_misses")
                 self.ep_misses[i] += 1
-            elif i in behind:  # never run the team with mixed omegas: this agent's torque is zeroed
+                self.apply_safe(i, actions, "no answer within action_timeout")
+            elif i in behind:  # never run the team with mixed omegas: this agent gets the safe action
                 self.counters[i].count("preference_disagreements")
-                self.get_logger().error(f"agent_{i} acts with omega {[round(x, 6) for x in a[0]]}, not "
-                                        f"{self.preference}: zero torque", throttle_duration_sec=1.0)
+                self.apply_safe(i, actions, f"acts with omega {[round(x, 6) for x in a[0]]}, not {self.preference}")
             else:
+                self.safe_since[i] = None
                 actions[i, : len(a[1])] = a[1]
         self.step(actions)
 
@@ -384,7 +406,7 @@ class SimNode(Node):
             if waited > RESEND_S:  # start-up (paused or not): agents still joining; nothing is stepped without them
                 self.publish_observations(resend=True)
             return
-        if not self.paused and waited > self.action_timeout:
+        if not self.paused and not self.estopped and waited > self.action_timeout:
             self.try_step_lockstep(timed_out=True)
 
     def on_realtime_answer(self, i: int, stamp: int, torques) -> None:
@@ -402,16 +424,41 @@ class SimNode(Node):
             self.agent_round_trips[i].append(time.monotonic() - self.published_at)
 
     def realtime_tick(self) -> None:
-        """Tick k = the step from observation k: each agent's answer held, zero torque for an agent that misses."""
-        if self.paused:
+        """Tick k = the step from observation k: each agent's answer; for an agent that misses, its last command
+        held (hold_periods in a row at most), then the safe action. Nothing steps until every agent answered."""
+        if self.paused or self.estopped:
             return
+        if self.waiting_for_agents:  # start-up, or an e-stop released: never a step on commands nobody gave
+            if not self.deadlines.all_answered(self.total_steps):
+                if time.monotonic() - self.published_at > RESEND_S:
+                    self.publish_observations(resend=True)
+                return
+            self.waiting_for_agents = False
         missed = self.deadlines.tick(self.total_steps)
+        commands = self.deadlines.commands()
         actions = self.actions.copy()
-        actions[missed] = 0.0
         for i in np.flatnonzero(missed):
             self.counters[i].count("deadline_misses")
             self.ep_misses[i] += 1
+            if commands[i] == deadline.Deadlines.HOLD:
+                actions[i] = self.applied[i]
+            else:
+                self.apply_safe(i, actions, f"{self.deadlines.misses_in_a_row[i]} missed ticks in a row")
+        for i in np.flatnonzero(~missed):
+            self.safe_since[i] = None
         self.step(actions)
+
+    def apply_safe(self, i: int, actions: np.ndarray, why: str) -> None:
+        """Agent i's joints get the safe action this step (engaged, counted and logged once when it begins)."""
+        qpos, qvel = self.env.raw_state()
+        if self.safe_since[i] is None:
+            self.safe_since[i] = self.total_steps
+            self.safe[i].engage(qpos)
+            self.counters[i].count("safe_stops")
+            self.get_logger().error(f"agent_{i}: {why}: safe action ({self.safe[i].kind}) from step "
+                                    f"{self.total_steps}", throttle_duration_sec=1.0)
+        actions[i] = 0.0
+        actions[i, : self.spec.agents[i].act_dim] = self.safe[i](qpos, qvel)
 
     # --- omega: one owner ---
     def check_parameters(self, params) -> SetParametersResult:
@@ -509,6 +556,23 @@ class SimNode(Node):
         response.success, response.message = True, "paused" if self.paused else "running"
         return response
 
+    def on_estop(self, request, response):
+        """true: stop stepping at once, latched (pause cannot undo it); false: release. After a release nothing
+        steps until every agent answered the current observation (asked again)."""
+        engage = bool(request.data)
+        was, self.estopped = self.estopped, engage
+        if engage and not was:
+            self.sim_counters.count("estops")
+            self.get_logger().error(f"ESTOP at step {self.total_steps}: not stepping until released (~/estop false)")
+        elif was and not engage:
+            self.waiting_for_agents = True
+            self.get_logger().warn(f"ESTOP released at step {self.total_steps}: stepping once every agent answered")
+            self.publish_observations(resend=True)
+        response.success = True
+        response.message = f"ESTOP latched at step {self.total_steps}" if self.estopped else \
+            f"released at step {self.total_steps}"
+        return response
+
     def apply_pause(self, paused: bool) -> None:
         was, self.paused = self.paused, paused
         if was and not paused and self.mode == "lockstep":
@@ -523,22 +587,36 @@ class SimNode(Node):
         for c in (self.sim_counters, *self.counters):
             c.tick()
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
-                 "mode": self.mode, "paused": self.paused, "action_timeout_s": round(self.action_timeout, 6),
-                 "control_qos": self.control_qos}
+                 "mode": self.mode, "paused": self.paused, "estop": self.estopped,
+                 "action_timeout_s": round(self.action_timeout, 6), "control_qos": self.control_qos,
+                 "hold_periods": self.deadlines.hold_periods, "safe_action": self.safe[0].kind}
         if self.mode == "realtime":
             extra["deadline_periods"] = self.deadlines.periods
         extra.update(round_trip_ms(self.round_trips))
         extra["preference"] = self.preference
-        statuses = [self.sim_counters.status(extra)]
+        waiting = [i for i, a in enumerate(self.answered_once if self.mode == "lockstep" else
+                                           self.deadlines.answered >= self.total_steps) if not a] \
+            if self.mode == "lockstep" or self.waiting_for_agents else []
+        extra["waiting_for_agents"] = waiting
+        if self.estopped:
+            statuses = [self.sim_counters.status(extra, level=ERROR, message=f"ESTOP latched at step "
+                                                 f"{self.total_steps}: not stepping (release: ~/estop false)")]
+        elif waiting:
+            statuses = [self.sim_counters.status(extra, level=WARN, message=f"waiting for agent(s) {waiting} to "
+                                                 "answer: not stepping")]
+        else:
+            statuses = [self.sim_counters.status(extra)]
         for i, c in enumerate(self.counters):
             misses, disagreements = c.recent("deadline_misses"), c.recent("preference_disagreements")
             level = message = None
             if disagreements:
                 level, message = ERROR, (f"acts with another omega than {self.preference}: zero torque on "
                                          f"{disagreements} step(s) in the last {WINDOW_S} s")
+            elif self.safe_since[i] is not None:
+                level, message = ERROR, f"safe action ({self.safe[i].kind}) since step {self.safe_since[i]}"
             elif misses:
                 level = ERROR if misses >= MISSES_ERROR else WARN
-                message = f"{misses} deadline miss(es) (zero torque) in the last {WINDOW_S} s"
+                message = f"{misses} deadline miss(es) (held, then the safe action) in the last {WINDOW_S} s"
             statuses.append(c.status(round_trip_ms(self.agent_round_trips[i]), level=level, message=message))
         self.diag_pub.publish(diagnostic_array(self, statuses))
 
