@@ -131,7 +131,7 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
         lis.publish_bundle(b)
         counted("rejected_bundles", k)
     d = diag_of(lis, "agent_0_policy")
-    assert d["rejected_observations"] == "4" and d["rejected_stale_observations"] == "1", d
+    assert d.get("rejected_observations") == "4" and d.get("rejected_stale_observations") == "1", d
     assert d["omega"] == "[0.5, 0.5]" and d["bundle"] == str(path)
     for k in range(10_000):  # a burst of 10k observations
         send(100 + k)

@@ -163,7 +163,9 @@ def test_oversized_weights_and_a_flood_are_refused_and_memory_stays_bounded(ros,
     refused = rejected() - 1
     assert 1 <= refused <= 1000
     log = procs.log("agent_0")
-    assert sum("policy weights from 'flood-" in line and "refused" in line for line in log.splitlines()) == refused
+    # one line per refusal up to a burst, then rate-limited (moma_common.inputs), each line saying how many it skipped
+    lines = sum("policy weights from 'flood-" in line and "refused" in line for line in log.splitlines())
+    assert 1 <= lines <= refused and (lines < refused or refused <= 20), (lines, refused)
     answered = n()
     lis.wait_for(lambda: n() >= answered + 20, 30, "agent 0 still answering after the flood")
     assert lis.diag["agent_0_policy"]["bundle"] == str(first)

@@ -32,6 +32,7 @@ from moma_ac.deploy.joint_state import ObservationDecoder, to_float64_field
 from moma_ac.deploy.omega import check_region, check_region_bounds, validate
 from moma_common import graph
 from moma_common.diagnostics import ERROR, STALE, WARN, Counters, diagnostic_array
+from moma_common.inputs import Inputs
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
@@ -80,6 +81,7 @@ class PolicyNode(LifecycleNode):
         autostart = p("autostart", True, "configure and activate at start-up (false: wait for the lifecycle "
                       "transitions, e.g. from moma-stack or `ros2 lifecycle set`)")
         self.counters = Counters(graph.status_name(self))
+        self.inputs = Inputs(self, self.counters)  # every external input: refused and counted, never fatal
         self.done = Future()  # completed by the shutdown transition: the process exits
         self.policy = None  # set by configure
         self.answering = False  # active
@@ -189,16 +191,18 @@ class PolicyNode(LifecycleNode):
         if self.command_topic:
             self.command_msg = Float64MultiArray()
             self.command_pub = self.create_lifecycle_publisher(Float64MultiArray, self.command_topic, graph.LOCKSTEP)
+        sub = self.inputs.subscription
         self.topics = [
-            self.create_subscription(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation,
-                                     observations),
+            sub(AgentObservation, graph.observation_topic(ns, self.index), self.on_observation, observations,
+                "rejected_observations", name="observation"),
             # omega comes from its owner (the sim), latched: a node started mid-run acts with the current omega
-            self.create_subscription(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference,
-                                     graph.LATCHED),
-            self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED),
+            sub(Float32MultiArray, graph.active_preference_topic(ns), self.on_preference, graph.LATCHED,
+                "rejected_preferences", name="active_preference"),
+            sub(String, graph.bundle_topic(ns), self.on_bundle, graph.LATCHED, "rejected_bundles",
+                name="policy_bundle"),
             # this agent's own weights, for hosts that do not share the bundle's files (no other agent's reach it)
-            self.create_subscription(PolicyWeights, graph.weights_topic(ns, self.index), self.on_weights,
-                                     graph.LATCHED)]
+            sub(PolicyWeights, graph.weights_topic(ns, self.index), self.on_weights, graph.LATCHED,
+                "rejected_weights", name="policy_weights")]
 
     def _destroy_topics(self) -> None:
         for sub in self.topics:
@@ -233,21 +237,15 @@ class PolicyNode(LifecycleNode):
             self.counters.count("unanswered_inactive")
             return
         stamp = graph.stamp_to_ns(msg.header.stamp)
-        if msg.sim_run != self.sim_run:  # another sim process (restarted): its stamps start again; a
-            self.sim_run, self.last_stamp = msg.sim_run, -1  # dead one's late message then cannot block it
-        # older than the last answered step: out of order, unless it is stamp 0, the first step of a
+        # another sim process (restarted): its stamps start again, so a dead one's late message cannot block it;
+        # else older than the last answered step: out of order, unless it is stamp 0, the first step of a
         # (re)started sim, which the sim re-sends until answered
-        if stamp < self.last_stamp and stamp != 0:
+        if msg.sim_run == self.sim_run and stamp < self.last_stamp and stamp != 0:
             self.counters.count("rejected_stale_observations")
             return
         out = self.active[2]  # the answer message of the policy act() uses (one callback: no swap in between)
-        try:
-            control = self.act(msg)
-        except MomaError as e:
-            self.counters.count("rejected_observations")
-            self.get_logger().warn(f"observation rejected: {e}", throttle_duration_sec=1.0)
-            return
-        self.last_stamp = stamp
+        control = self.act(msg)  # MomaError (or anything a malformed message raises): refused by Inputs
+        self.sim_run, self.last_stamp = msg.sim_run, stamp  # only an observation it could use moves them
         out.header.stamp = msg.header.stamp
         out.sim_run = msg.sim_run
         out.preference = self.omega_field
@@ -278,9 +276,7 @@ class PolicyNode(LifecycleNode):
         try:
             self.set_omega(msg.data)
         except MomaError as e:
-            self.counters.count("rejected_preferences")
-            self.get_logger().warn(f"{e}; keeping {self.omega.round(4).tolist()}")
-            return
+            raise MomaError(f"{e}; keeping {self.omega.round(4).tolist()}") from None
         self.get_logger().info(f"preference now {self.omega.round(4).tolist()}")
 
     def set_omega(self, values) -> None:
@@ -300,9 +296,7 @@ class PolicyNode(LifecycleNode):
         except MomaError as e:
             reason = str(e)
         if reason:
-            self.counters.count("rejected_bundles")
-            self.get_logger().error(f"bundle {msg.data!r} refused: {reason}; keeping {self.bundle_path!r}")
-            return
+            raise MomaError(f"bundle {msg.data!r} refused: {reason}; keeping {self.bundle_path!r}")
         self._switch(new, new_step, msg.data, "bundle_swaps")
 
     def _switch(self, new: bundles.AgentPolicy, step_fn, label: str, counter: str) -> None:
@@ -350,9 +344,7 @@ class PolicyNode(LifecycleNode):
         except MomaError as e:
             reason = str(e)
         if reason:
-            self.counters.count("rejected_weights")
-            self.get_logger().error(f"policy weights from {source!r} refused: {reason}; keeping {self.bundle_path!r}")
-            return
+            raise MomaError(f"policy weights from {source!r} refused: {reason}; keeping {self.bundle_path!r}")
         self._switch(new, new.step, f"weights {msg.sha256[:12]} from {source}", "weights_swaps")
         if self.weights_cache:
             self._write_cache(m, data)

@@ -50,6 +50,7 @@ from moma_ac.deploy.joint_state import JointStateEncoder, ObservationEncoder, pr
 from moma_ac.deploy.omega import validate
 from moma_common import graph
 from moma_common.diagnostics import ERROR, WARN, WINDOW_S, Counters, diagnostic_array
+from moma_common.inputs import Inputs
 from moma_common.parameters import declare
 from moma_common.spin import StartupError, run_node
 
@@ -121,16 +122,20 @@ class SimNode(Node):
         self.clock_msg = ClockMsg()
         self.reward_msg = ObjectiveVector(objectives=list(self.spec.objectives))
         n, ns = self.spec.n_agents, graph.RELATIVE
+        self.counters = [Counters(graph.status_name(self, f"agent_{i}")) for i in range(n)]
+        self.sim_counters = Counters(graph.status_name(self))
+        self.inputs = Inputs(self, self.sim_counters)  # every external input: refused and counted, never fatal
         # lockstep keeps a history for readers that fall behind (a recorder); in realtime only the newest matters
         control_qos = graph.control_profile(self.control_qos, graph.LOCKSTEP.depth if self.mode == "lockstep" else 1)
         self.obs_pubs = [self.create_publisher(AgentObservation, graph.observation_topic(ns, i), control_qos)
                          for i in range(n)]
         for i in range(n):
-            self.create_subscription(AgentAction, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m),
-                                     control_qos)
+            self.inputs.subscription(AgentAction, graph.action_topic(ns, i), lambda m, i=i: self.on_action(i, m),
+                                     control_qos, "rejected_actions", name="actions", counters=self.counters[i])
         # omega's owner listens volatile: every publisher matches, latched (moma-pref) or volatile (ros2 topic
         # pub's default, rqt, Foxglove); the owner itself is what keeps omega for late joiners (active_preference)
-        self.create_subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN)
+        self.inputs.subscription(Float32MultiArray, graph.preference_topic(ns), self.on_preference, graph.PREFERENCE_IN,
+                                 "rejected_preferences", name="preference")
         self.active_pub = self.create_publisher(Float32MultiArray, graph.active_preference_topic(ns), graph.LATCHED)
         # its verdict on every request, accepted or refused with the reason (moma-pref and the dashboard wait for it)
         self.verdict_pub = self.create_publisher(String, graph.preference_verdict_topic(ns), graph.VERDICTS)
@@ -143,12 +148,10 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, "/clock", 10) if self.publish_clock else None
         self.setup_robot_topics(ns)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_service(Trigger, "~/reset", self.on_reset)
-        self.create_service(SetBool, "~/pause", self.on_pause)
+        self.inputs.service(Trigger, "~/reset", self.on_reset)
+        self.inputs.service(SetBool, "~/pause", self.on_pause)
         self.estopped = False  # ~/estop: no stepping until released
-        self.create_service(SetBool, "~/estop", self.on_estop)
-        self.counters = [Counters(graph.status_name(self, f"agent_{i}")) for i in range(n)]
-        self.sim_counters = Counters(graph.status_name(self))
+        self.inputs.service(SetBool, "~/estop", self.on_estop)
         self.done = Future()
         self.episode, self.total_steps = 0, 0
         # start paused (`-p paused:=true`) to attach monitors or recorders before the first step; the ~/pause
@@ -160,7 +163,8 @@ class SimNode(Node):
         # announcements on policy_bundle (moma-announce, the trainer node); the sim republishes it latched, so an
         # agent restarted mid-run loads the current bundle, not its start-up one
         self.bundle_pub = self.create_publisher(String, graph.bundle_topic(ns), graph.LATCHED)
-        self.create_subscription(String, graph.bundle_topic(ns), self.on_bundle_announced, graph.LATCHED)
+        self.inputs.subscription(String, graph.bundle_topic(ns), self.on_bundle_announced, graph.LATCHED,
+                                 "rejected_bundles", name="policy_bundle")
         declare(self, "policy_bundle", "", "path of the active policy bundle ('' = each agent's start-up bundle); "
                 "setting it verifies every agent's file and hot-swaps all agents", read_only=False)
         declare(self, "preference", [1.0 / d] * d, f"omega: {d} values (objectives {', '.join(self.spec.objectives)}),"
@@ -345,12 +349,7 @@ class SimNode(Node):
 
     # --- callbacks ---
     def on_action(self, i: int, msg: AgentAction) -> None:
-        try:
-            torques = validate_action(msg.control, msg.name, self.spec.agents[i])
-        except MomaError as e:
-            self.counters[i].count("rejected_actions")
-            self.get_logger().warn(f"agent_{i}: action rejected: {e}", throttle_duration_sec=1.0)
-            return
+        torques = validate_action(msg.control, msg.name, self.spec.agents[i])  # MomaError: refused (Inputs)
         if msg.sim_run != self.run_id:  # an answer to another (dead) sim process's observation
             self.counters[i].count("stale_actions")
             return
@@ -462,6 +461,13 @@ class SimNode(Node):
 
     # --- omega: one owner ---
     def check_parameters(self, params) -> SetParametersResult:
+        try:
+            return self._check_parameters(params)
+        except Exception as e:  # noqa: BLE001 - a parameter set is external input too: refused, never fatal
+            self.inputs.refuse("parameters", "rejected_parameters", e)
+            return SetParametersResult(successful=False, reason=f"refused: {type(e).__name__}: {e}")
+
+    def _check_parameters(self, params) -> SetParametersResult:
         for prm in params:
             if prm.name == "use_sim_time" and prm.value:
                 return SetParametersResult(successful=False, reason="the sim is the source of /clock: no use_sim_time")
@@ -483,6 +489,12 @@ class SimNode(Node):
         return SetParametersResult(successful=True)
 
     def apply_parameters(self, params) -> None:
+        try:
+            self._apply_parameters(params)
+        except Exception as e:  # noqa: BLE001
+            self.inputs.refuse("parameters", "rejected_parameters", e)
+
+    def _apply_parameters(self, params) -> None:
         for prm in params:
             if prm.name == "preference":
                 self.apply_preference(prm.value)
@@ -500,6 +512,8 @@ class SimNode(Node):
                 bundles.load_agent(path, i, task_id=self.task)
         except MomaError as e:
             return f"bundle {path!r}: {e}"
+        except Exception as e:  # noqa: BLE001 - whatever a path or file provokes (an OSError: name too long)
+            return f"bundle {path[:200]!r}: {type(e).__name__}: {str(e)[:200]}"
         return ""
 
     def on_bundle_announced(self, msg: String) -> None:
@@ -535,6 +549,7 @@ class SimNode(Node):
         values = [float(x) for x in msg.data]
         rid = graph.request_id(msg)
         if rid and rid in self.request_ids:  # sent again before its verdict reached the sender: judged already
+            self.sim_counters.count("repeated_requests")
             return
         if rid:
             self.request_ids.append(rid)
