@@ -102,17 +102,26 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     procs, lis = ros
     _, path = actor_and_bundle
     send, names, pos, vel = start_agent_0_with_observation_sender(procs, lis, path)
+    # the agent reads observations keeping only the newest (depth 1): each bad one is sent once the previous one
+    # was taken (received_observation counts every arrival), so that each is judged on its own
+    received = [0]
 
-    send(10)
+    def one(*args, **kw):
+        send(*args, **kw)
+        received[0] += 1
+        lis.wait_for(lambda: diag_of(lis, "agent_0_policy").get("received_observation") == str(received[0]), 15,
+                     f"observation {received[0]} received")
+
+    one(10)
     lis.wait_for(lambda: len(lis.actions[0]) == 1, 10, "an answer to a valid observation")
     bad_nan = pos.copy()
     bad_nan[names.index("bfoot")] = float("nan")
-    send(11, p=pos[:-1])                       # wrong length
-    send(12, p=bad_nan)                        # NaN in an observed field
-    send(13, n=[], p=[], v=[])                 # empty
-    send(14, n=["x"] * len(names))             # wrong joint names
-    send(5)                                    # out of order (older than the last answered)
-    send(20, p=pos * 1e30, v=vel * 1e30)       # huge but finite: answered, torques bounded
+    one(11, p=pos[:-1])                        # wrong length
+    one(12, p=bad_nan)                         # NaN in an observed field
+    one(13, n=[], p=[], v=[])                  # empty
+    one(14, n=["x"] * len(names))              # wrong joint names
+    one(5)                                     # out of order (older than the last answered)
+    one(20, p=pos * 1e30, v=vel * 1e30)        # huge but finite: answered, torques bounded
     lis.wait_for(lambda: len(lis.actions[0]) == 2, 10, "an answer to the huge observation")
     stamp, _, effort = lis.actions[0][-1]
     assert stamp == 20 * 10 ** 9 and all(abs(e) <= 1 for e in effort)
