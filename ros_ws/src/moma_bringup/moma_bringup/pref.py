@@ -4,7 +4,9 @@ omega must be a point of the simplex (finite values >= 0 summing to 1, one per o
 rule, on every path: nothing is normalised). moma-pref checks what it can alone (all but the number of objectives),
 publishes the request on the preference topic (latched), and waits for the sim's verdict on preference_verdict:
 accepted, once the latched active_preference equals the request (exit 0), or refused with the sim's reason
-(exit 2, as for a request it refuses itself); no sim or no verdict within --wait: exit 1.
+(exit 2, as for a request it refuses itself); no sim or no verdict within --wait: exit 1. The sim applies
+the newest request once per control tick: one that another publisher's newer request replaced before that tick is
+"superseded by <id>" (exit 2, with the reason; it is not sent again, which would fight the other publisher).
 --hold then stays up as the latched publisher; --ramp S moves omega there in a straight line from the sim's
 current (active) omega over S seconds, one step per 1/--rate s (default 20 Hz: at most one change per control
 period of every task here), each step a whole omega that the sim switches all agents to on one control step.
@@ -137,6 +139,10 @@ class Request:
                   file=sys.stderr)
             return UNREACHED
         verdict = self.verdicts[rid]
+        if not verdict["accepted"] and verdict["reason"].startswith("superseded"):
+            print(f"moma-pref: error: {what} was not applied: {verdict['reason']} (another publisher's newer request "
+                  f"came first; active omega now {verdict.get('active')})", file=sys.stderr)
+            return REFUSED
         if not verdict["accepted"]:
             print(f"moma-pref: error: the sim refused {what}: {verdict['reason']}", file=sys.stderr)
             return REFUSED

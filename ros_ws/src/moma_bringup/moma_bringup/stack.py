@@ -289,7 +289,16 @@ def main(argv=None) -> int:
                    "for every stack but one on a domain (two sources make /clock jump backwards)")
     u.add_argument("--paused", action="store_true", help="start the sim paused (attach monitors, then "
                    "unpause: the /<ns>/sim/pause service or `ros2 param set /<ns>/sim paused false`)")
+    e = sub.add_parser("estop", help="engage (or --release) the running sim's e-stop (its ~/estop service)")
+    e.add_argument("--release", action="store_true", help="release the latched e-stop (the sim steps again once "
+                   "every agent answered)")
+    e.add_argument("--namespace", default=defaults.NAMESPACE, help="ROS namespace of the stack (moma-stack up "
+                   "--namespace)")
+    e.add_argument("--wait", type=float, default=5.0, help="seconds to wait for the sim's service, then its answer")
     args = p.parse_args(argv)
+    if args.command == "estop":
+        from moma_bringup.estop import call_estop
+        return call_estop(not args.release, args.namespace, args.wait)
     bundle_of(u, args)
     try:
         return up(args)

@@ -56,6 +56,7 @@ from moma_common.spin import StartupError, run_node
 
 RESEND_S = 0.2  # before an agent's first answer, the observation is re-sent at this period
 MISSES_ERROR = 3  # deadline misses of one agent within diagnostics.WINDOW_S that make its status ERROR
+RATE_WINDOW = 2  # diagnostics ticks (1 s each) that step_rate is measured over: 0 two seconds after stepping stops
 
 
 class SimNode(Node):
@@ -142,6 +143,9 @@ class SimNode(Node):
         self.request = ("startup", "")  # (source, request id) of the preference being set
         # ids of the last requests: a request sent again (best effort: its sender cannot know it arrived) is judged once
         self.request_ids = deque(maxlen=64)
+        # requests on `preference` are coalesced: the callback keeps the newest (values, id); the control tick
+        # applies it, at most once per tick, and a request replaced before its tick gets "superseded by <id>"
+        self.pending_preference = None
         self.reward_pub = self.create_publisher(ObjectiveVector, graph.topic(ns, "reward"), graph.LOCKSTEP)
         self.episode_pub = self.create_publisher(String, graph.topic(ns, "episode"), graph.EPISODES)  # JSON
         self.summary_pub = self.create_publisher(EpisodeSummary, graph.topic(ns, "episode_summary"), graph.EPISODES)
@@ -193,7 +197,8 @@ class SimNode(Node):
         self.applied = np.zeros((n, self.spec.act_dim))  # the command each agent's joints got at the last step
         self.safe_since = [None] * n  # the tick an agent's safe action began (None: it is not in its safe action)
         self.waiting_for_agents = True  # realtime: no tick until every agent answered the current observation
-        self.rate_window = (time.monotonic(), 0)
+        # step_rate: steps over the last RATE_WINDOW diagnostics ticks of wall time, updated at each tick
+        self.rate_samples = deque([(time.monotonic(), 0)], maxlen=RATE_WINDOW + 1)
         self.step_rate = 0.0
         self.round_trips = deque(maxlen=2000)  # lockstep: observation published -> last answer, seconds
         self.agent_round_trips = [deque(maxlen=2000) for _ in range(n)]  # lockstep: -> this agent's answer
@@ -340,12 +345,6 @@ class SimNode(Node):
             # the agents' next observations first: the reward and the bookkeeping below overlap their forward pass
             self.publish_observations()
             self.reward_pub.publish(self.reward_msg)
-        t0, k = self.rate_window
-        if k + 1 >= 100:
-            self.step_rate = (k + 1) / max(time.monotonic() - t0, 1e-9)
-            self.rate_window = (time.monotonic(), 0)
-        else:
-            self.rate_window = (t0, k + 1)
 
     # --- callbacks ---
     def on_action(self, i: int, msg: AgentAction) -> None:
@@ -398,6 +397,7 @@ class SimNode(Node):
         self.step(actions)
 
     def lockstep_tick(self) -> None:
+        self.apply_pending_preference()
         if not self.answers or all(a is not None for a in self.answers):
             return
         waited = time.monotonic() - self.published_at
@@ -425,6 +425,7 @@ class SimNode(Node):
     def realtime_tick(self) -> None:
         """Tick k = the step from observation k: each agent's answer; for an agent that misses, its last command
         held (hold_periods in a row at most), then the safe action. Nothing steps until every agent answered."""
+        self.apply_pending_preference()
         if self.paused or self.estopped:
             return
         if self.waiting_for_agents:  # start-up, or an e-stop released: never a step on commands nobody gave
@@ -537,7 +538,9 @@ class SimNode(Node):
         self.preference_key = preference_key(omega)  # the agents check the same float32 values and act with them
         self.preference = [round(x, 6) for x in self.preference_key]
         self.publish_verdict(values, True, "")
-        self.get_logger().info(f"preference now {self.preference}")
+        if self.preference != getattr(self, "logged_preference", None):  # a flood of changes: one line a second
+            self.logged_preference = self.preference
+            self.get_logger().info(f"preference now {self.preference}", throttle_duration_sec=1.0)
 
     def publish_verdict(self, values, accepted: bool, reason: str) -> None:
         """preference_verdict: this request accepted, or refused with its reason; the omega in force after it."""
@@ -546,6 +549,8 @@ class SimNode(Node):
         self.verdict_pub.publish(graph.verdict(values, accepted, reason, active, source, rid))
 
     def on_preference(self, msg: Float32MultiArray) -> None:
+        """Refused at once if invalid; else kept as the newest request, applied at the next control tick (a flood
+        costs one parameter set per tick, not one per message); the request it replaces is superseded."""
         values = [float(x) for x in msg.data]
         rid = graph.request_id(msg)
         if rid and rid in self.request_ids:  # sent again before its verdict reached the sender: judged already
@@ -553,13 +558,39 @@ class SimNode(Node):
             return
         if rid:
             self.request_ids.append(rid)
+        try:
+            validate(values, self.spec.n_objectives)
+        except (MomaError, TypeError, ValueError) as e:
+            self.sim_counters.count("rejected_preferences")
+            self.topic_verdict(values, rid, False, str(e) if isinstance(e, MomaError) else f"preference {values!r}: {e}")
+            self.get_logger().warn(f"{e}; rejected, keeping {self.preference}", throttle_duration_sec=1.0)
+            return
+        if self.pending_preference is not None:
+            old_values, old_rid = self.pending_preference
+            self.sim_counters.count("superseded_preferences")
+            if old_rid:  # nobody waits for the verdict of a request without an id (ros2 topic pub): none sent
+                self.topic_verdict(old_values, old_rid, False, f"superseded by {rid or 'a request without id'}")
+        self.pending_preference = (values, rid)
+
+    def topic_verdict(self, values, rid: str, accepted: bool, reason: str) -> None:
+        self.request = ("topic", rid)
+        try:
+            self.publish_verdict(values, accepted, reason)
+        finally:
+            self.request = ("parameter", "")
+
+    def apply_pending_preference(self) -> None:
+        """The newest request on `preference`, if any: set as the parameter (checked and applied there)."""
+        if self.pending_preference is None:
+            return
+        (values, rid), self.pending_preference = self.pending_preference, None
         self.request = ("topic", rid)  # echoed in the verdict (moma-pref waits for its id)
         try:
             result = self.set_parameters([Parameter("preference", Parameter.Type.DOUBLE_ARRAY, values)])[0]
         finally:
             self.request = ("parameter", "")  # what a later set by the parameter service is
         if not result.successful:
-            self.get_logger().warn(f"{result.reason}; rejected, keeping {self.preference}")
+            self.get_logger().warn(f"{result.reason}; rejected, keeping {self.preference}", throttle_duration_sec=1.0)
 
     def on_reset(self, request, response):
         self.finish_episode(False, reason="reset service")
@@ -601,6 +632,9 @@ class SimNode(Node):
         MISSES_ERROR deadlines, WARN for fewer misses or rejected messages, OK once they stop."""
         for c in (self.sim_counters, *self.counters):
             c.tick()
+        self.rate_samples.append((time.monotonic(), self.total_steps))
+        (t0, s0), (t1, s1) = self.rate_samples[0], self.rate_samples[-1]
+        self.step_rate = (s1 - s0) / (t1 - t0) if t1 > t0 else 0.0
         extra = {"steps": self.total_steps, "episodes": self.episode, "step_rate": round(self.step_rate, 1),
                  "mode": self.mode, "paused": self.paused, "estop": self.estopped,
                  "action_timeout_s": round(self.action_timeout, 6), "control_qos": self.control_qos,
