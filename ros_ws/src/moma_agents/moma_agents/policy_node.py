@@ -73,6 +73,10 @@ class PolicyNode(LifecycleNode):
                                "one-agent bundle); configure loads them instead of `bundle` ('' = off)")
         self.max_weights_mb = p("max_weights_mb", 64.0, "refuse a policy_weights message larger than this "
                                 "(its file and manifest; an agent's file is well under 1 MB)", low=0.001, high=1e4)
+        self.max_weights_per_s = p("max_weights_per_s", 2.0, "policy_weights messages verified per second at most "
+                                   "(a burst of 2); the others are dropped unread and counted (dropped_weights), so "
+                                   "that a flood of weights cannot starve the answers", low=0.01, high=1e4)
+        self.weights_budget = (time.monotonic(), 2.0)  # (last refill, tokens): a token bucket of max_weights_per_s
         self.stale_periods = p("stale_periods", 40, "/diagnostics says STALE after this many control periods "
                                "without an observation", low=1)
         self.control_qos = p("control_qos", "", "observations and answers: best_effort (depth 1) or reliable, as the "
@@ -324,6 +328,10 @@ class PolicyNode(LifecycleNode):
 
     def on_weights(self, msg: PolicyWeights) -> None:
         """Weights over the graph: everything a bundle's files are checked for, then one atomic switch."""
+        if not self.take_weights_token():  # before any copy or hash; refused (rejected_weights), and counted apart
+            self.counters.count("dropped_weights")
+            raise MomaError(f"more than max_weights_per_s ({self.max_weights_per_s:g}) policy_weights messages: "
+                            "dropped unread")
         source = msg.source or "?"
         size_mb = (len(msg.safetensors) + len(msg.manifest_json)) / 2**20
         try:
@@ -348,6 +356,14 @@ class PolicyNode(LifecycleNode):
         self._switch(new, new.step, f"weights {msg.sha256[:12]} from {source}", "weights_swaps")
         if self.weights_cache:
             self._write_cache(m, data)
+
+    def take_weights_token(self) -> bool:
+        """True if one more policy_weights message may be verified now (max_weights_per_s, bursts of 2)."""
+        now = time.monotonic()
+        last, tokens = self.weights_budget
+        tokens = min(2.0, tokens + (now - last) * self.max_weights_per_s)
+        self.weights_budget = (now, tokens - 1.0 if tokens >= 1.0 else tokens)
+        return tokens >= 1.0
 
     def _write_cache(self, manifest: dict, data: bytes) -> None:
         """The received weights as a one-agent bundle: weights first, the manifest last (each atomic), so a
