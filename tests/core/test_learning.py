@@ -13,15 +13,20 @@ from moma_ac.core.training import RunConfig, Trainer
 from moma_ac.util.errors import MomaError
 
 
-# Margins from measured runs (session 7: `tests/helpers/learning_job.py` at seeds 0, 1, 2, 1 thread, ~200 s each). Trained paper EUM
-# 137.2 / 65.7 / 166.9 against the best control (the trained actor ignoring omega) 99.3 / -6.9 / 119.7 (seed 1's best: zero
-# torque, -0.15), uniform random -209; forward return at (1, 0) 474 / 283 / 526 against 0.2 / 0.1 at (0, 1);
-# control cost at (0, 1) -46 / -6 / -40 against -884 / -879 / -750 at (1, 0). With 15k steps and lr 3e-4 the same learner
-# failed them all (EUM -11.8, -20.3: below zero torque); 40k steps at lr 3e-4 passed at
-# seed 1 (EUM 90.5) and failed at seed 0 (-17.5).
+# Margins from measured runs (issue 40: `tests/helpers/learning_job.py` at seeds 0, 1, 2, 1 thread) on this project's
+# AVX2-only machine: lscpu "AMD EPYC", flags avx avx2, no avx512, no amx (torch: AVX2); AMX figures of this config are
+# not measured (no AMX machine in that session). Trained paper EUM 133.5 / 148.4 / 112.6 against the best control
+# (the trained actor ignoring omega) 46.3 / 110.2 / 75.2 (margins 87.3 / 38.2 / 37.4), zero torque -0.1, uniform
+# random -209 / -201 / -214; forward return at (1, 0) minus at (0, 1) 386 / 491 / 405; control cost at (0, 1) minus
+# at (1, 0) 779 / 842 / 636. 181-207 s of CPU, 294-336 s wall at load average 21-36 on 2 cores beside a second run.
+# The former config (batch 256: 295-345 s of CPU, 408-801 s wall at load 14-31) gave margins 42.0 / 54.6 / 61.3 here
+# against 37.9 / 65.8 / 47.2 on an AMX machine (session 7): a different BLAS path moves a seed's EUM by about 35, so
+# the EUM margin is half the worst seed's. Fewer updates failed at some seed: 28k at batch 128 with gamma 0.95, tau
+# 0.01, relabelling 0.5 (margins 41.7 / -0.7 / 6.7), 22.5k at 64-64 batch 128 (-36.4 at seed 0); 15k steps at lr 3e-4
+# fell below zero torque.
 EUM_MARGIN = 20.0  # over the best control, per 200-step episode
-FORWARD_MARGIN = 50.0  # forward return at (1, 0) minus at (0, 1)
-COST_MARGIN = 20.0  # control cost (negative) at (0, 1) minus at (1, 0)
+FORWARD_MARGIN = 100.0  # forward return at (1, 0) minus at (0, 1)
+COST_MARGIN = 200.0  # control cost (negative) at (0, 1) minus at (1, 0)
 
 
 def learning_failures(cs: dict) -> list[str]:

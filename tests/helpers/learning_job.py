@@ -15,7 +15,9 @@ from pathlib import Path
 import numpy as np
 
 SHORT = dict(task="HalfCheetah-2x3", eval_weights=11, eval_episodes=2, max_episode_steps=200)
-LEARN = dict(learning_starts=5_000, hidden=(128, 128), learning_rate=1e-3)  # a small, fast learner for CI
+# a small, fast learner for CI: batch 128 costs about half of the default 256's update time at 128-128; fewer
+# updates than 35k (or gamma 0.95, tau 0.01, relabelling: 28k) failed at some seed (test_learning.py's comment)
+LEARN = dict(learning_starts=5_000, hidden=(128, 128), batch_size=128, learning_rate=1e-3)
 LEARN_STEPS = 40_000
 EVAL = dict(n_weights=11, episodes_per_weight=2, max_episode_steps=200, n_utility_weights=11)
 
@@ -30,8 +32,9 @@ def ignoring_omega(policy):
 
 
 def short_run_and_controls(run_dir: Path, seed: int = 0) -> dict:
-    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, lr 1e-3) and, under
-    the same protocol (11 + 11 omegas x 2 episodes), the three negative controls. Each policy's CoverageSet."""
+    """A short MOMA-TD3 run (40k steps of 200-step episodes, 5k random, 128-128 networks, batch 128, lr 1e-3)
+    and, under the same protocol (11 + 11 omegas x 2 episodes), the three negative controls. Each policy's
+    CoverageSet."""
     from moma_ac.core.algos import make_config
     from moma_ac.core.evaluation import evaluate, random_policy
     from moma_ac.core.training import RunConfig, Trainer
