@@ -295,7 +295,8 @@ def test_resume_refuses_changed_evaluation_settings_with_one_line(tmp_path, base
     before = files()
     with pytest.raises(MomaError, match=f"started with {setting}={RUN[setting]!r}, not {value!r}"):
         trainer(out, resume=True, **{setting: value})
-    flag = "--" + setting.replace("_", "-")
+    from moma_ac.cli.common import FLAG_NAMES
+    flag = FLAG_NAMES.get(setting, "--" + setting.replace("_", "-"))  # the flag moma-train lists for the field
     args = [a for i, a in enumerate(TRAIN) if a != flag and (i == 0 or TRAIN[i - 1] != flag)] + [flag, str(value)]
     proc = run_cli("moma-train", *args, "--out", out, "--resume")
     assert proc.returncode == 2
