@@ -77,11 +77,16 @@ class InProcessNode:
         self.rclpy.shutdown()
 
     def set_omega(self, omega) -> str | None:
-        """on_preference, as the sim's active_preference delivers omega: None if taken, else the logged reason."""
+        """on_preference, as the sim's active_preference delivers omega: None if taken, else the reason it refuses
+        with (a MomaError, which the node's input door, moma_common.inputs, counts and logs)."""
         from std_msgs.msg import Float32MultiArray
-        n = len(self.seen.warnings)
-        self.node.on_preference(Float32MultiArray(data=[float(x) for x in omega]))
-        return self.seen.warnings[n] if len(self.seen.warnings) > n else None
+
+        from moma_ac.util.errors import MomaError
+        try:
+            self.node.on_preference(Float32MultiArray(data=[float(x) for x in omega]))
+        except MomaError as e:
+            return str(e)
+        return None
 
     def message(self, obs: np.ndarray):
         """One observation in the spec's order as the sim encodes it (NaN where a joint's field is unobserved)."""
