@@ -61,6 +61,19 @@ def start_agent_0_with_observation_sender(procs, lis, path, **params):
     return send, names, pos, vel
 
 
+def one_at_a_time(send, lis):
+    """send(...) that returns once the agent received that observation (received_observation counts each arrival):
+    the agent keeps only the newest observation (depth 1), so a burst would be judged as its last message alone."""
+    received = [0]
+
+    def one(*args, **kw):
+        send(*args, **kw)
+        received[0] += 1
+        lis.wait_for(lambda: diag_of(lis, "agent_0_policy").get("received_observation") == str(received[0]), 15,
+                     f"observation {received[0]} received")
+    return one
+
+
 def test_policy_node_offers_ros2_control_commands(ros, actor_and_bundle):
     """command_topic: the same answer also as ros2_control's Float64MultiArray, scaled by command_gains."""
     from std_msgs.msg import Float64MultiArray
@@ -102,15 +115,7 @@ def test_policy_node_rejects_bad_messages_and_survives_a_flood(ros, actor_and_bu
     procs, lis = ros
     _, path = actor_and_bundle
     send, names, pos, vel = start_agent_0_with_observation_sender(procs, lis, path)
-    # the agent reads observations keeping only the newest (depth 1): each bad one is sent once the previous one
-    # was taken (received_observation counts every arrival), so that each is judged on its own
-    received = [0]
-
-    def one(*args, **kw):
-        send(*args, **kw)
-        received[0] += 1
-        lis.wait_for(lambda: diag_of(lis, "agent_0_policy").get("received_observation") == str(received[0]), 15,
-                     f"observation {received[0]} received")
+    one = one_at_a_time(send, lis)  # each bad observation judged on its own
 
     one(10)
     lis.wait_for(lambda: len(lis.actions[0]) == 1, 10, "an answer to a valid observation")
@@ -154,6 +159,7 @@ def test_a_dead_sims_late_observation_does_not_block_a_restarted_sim(ros, actor_
     procs, lis = ros
     _, path = actor_and_bundle
     send, *_ = start_agent_0_with_observation_sender(procs, lis, path)
+    send = one_at_a_time(send, lis)  # in this order, each one judged on its own
     answered = lambda k: lis.wait_for(lambda: len(lis.actions[0]) == k, 10, f"{k} answers")
     send(50, run="sim_run=old")
     answered(1)
