@@ -12,6 +12,7 @@
   <exec_depend>moma_sim</exec_depend>
   <exec_depend>moma_agents</exec_depend>
   <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
