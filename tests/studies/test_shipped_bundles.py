@@ -32,8 +32,13 @@ def test_the_readme_table_shows_each_bundles_recorded_figures():
         m = json.loads((b / "metrics.json").read_text())
         row = next(line for line in readme.splitlines() if line.startswith(f"| `{b.name}` |"))
         cells = [c.strip() for c in row.split("|")[1:-1]]
-        assert cells[2:5] == [f"{m['eum']:.2f}", f"{m['eu_cs']:.2f}", f"{m['consistency']:.3f}"], b.name
-        assert float(cells[5]) == pytest.approx(m["hv"], rel=5e-4), b.name
+        # report protocol (the bundle's metrics.json) / held-out protocol (results/heldout, issue 40 item 2)
+        h = json.loads((REPO / "results" / "heldout" / f"{b.name}.json").read_text())
+        assert h["protocol"] == "heldout" and h["task_id"] == b.name
+        assert cells[2] == f"{m['eum']:.2f} / {h['eum']:.2f}" and cells[3] == f"{m['eu_cs']:.2f}", b.name
+        assert cells[4] == f"{m['consistency']:.3f} / {h['consistency']:.3f} ({h['consistency_debiased']:.3f})", b.name
+        report_hv, heldout_hv = (float(x) for x in cells[5].split(" / "))
+        assert report_hv == pytest.approx(m["hv"], rel=5e-4) and heldout_hv == pytest.approx(h["hv"], rel=5e-4), b.name
 
 
 # AVX2 vs AVX512 figures of the shipped bundles: eum, eu_cs, consistency, hv differ by up to 6% (Walker2d eum);
