@@ -23,20 +23,24 @@ _rng = random.Random(os.getpid() ^ int(time.time() * 1e6))
 
 DOMAINS = range(1, 102)  # ROS_DOMAIN_IDs whose DDS ports are safe on Linux (ROS 2's docs), ROS's default 0 left out
 DOMAIN_PROBE_S = 1.0  # how long a domain must show no other node before a test takes it
-_handed_out: set[int] = set()
+_handed_out: dict[int, int] = {}  # domain -> when this session last handed it out (a counter)
 
 
 def fresh_domain_id() -> int:
-    """The ROS_DOMAIN_ID for one test (every ROS test gets its domain here): one this session has not handed out,
-    on which no node is discovered within DOMAIN_PROBE_S (another session's graph, another engineer's stack), so
-    a test never meets a graph it did not start. The tests discover on LOCALHOST only (tests/conftest.py)."""
-    candidates = [d for d in DOMAINS if d not in _handed_out]
-    _rng.shuffle(candidates)
-    for domain_id in candidates:
-        _handed_out.add(domain_id)
+    """The ROS_DOMAIN_ID for one test (every ROS test gets its domain here): one on which no node is discovered
+    within DOMAIN_PROBE_S (another session's graph, another engineer's stack, a test before whose processes are
+    not all gone), so a test never meets a graph it did not start. Domains this session has not handed out come
+    first, then the least recently handed out (the suite has more ROS tests than domains; each test reaps its
+    processes, which the probe then confirms). The tests discover on LOCALHOST only (tests/conftest.py)."""
+    fresh = [d for d in DOMAINS if d not in _handed_out]
+    _rng.shuffle(fresh)
+    for domain_id in fresh + sorted(_handed_out, key=_handed_out.get):
+        if domain_id not in DOMAINS:
+            continue
+        _handed_out[domain_id] = len(_handed_out) and max(_handed_out.values()) + 1
         if domain_is_free(domain_id):
             return domain_id
-    raise RuntimeError(f"no free ROS domain in {min(DOMAINS)}-{max(DOMAINS)}: every one was handed out or busy")
+    raise RuntimeError(f"no free ROS domain in {min(DOMAINS)}-{max(DOMAINS)}: another node on every one")
 
 
 def domain_is_free(domain_id: int, wait: float | None = None) -> bool:

@@ -29,20 +29,24 @@ def busy_domain():
 def test_fresh_domain_id_skips_a_domain_with_another_graph(busy_domain, monkeypatch):
     monkeypatch.setattr(ros_graph, "DOMAIN_PROBE_S", 30.0)  # discovery on a loaded machine can take seconds
     free = next(d for d in ros_graph.DOMAINS if d != busy_domain)
-    monkeypatch.setattr(ros_graph, "_handed_out", set())
+    monkeypatch.setattr(ros_graph, "_handed_out", {})
     monkeypatch.setattr(ros_graph, "DOMAINS", [busy_domain])
     with pytest.raises(RuntimeError, match="no free ROS domain"):
         fresh_domain_id()
-    monkeypatch.setattr(ros_graph, "_handed_out", set())
+    monkeypatch.setattr(ros_graph, "_handed_out", {})
     monkeypatch.setattr(ros_graph, "DOMAINS", [busy_domain, free])
     assert fresh_domain_id() == free
 
 
-def test_fresh_domain_id_hands_each_domain_out_once_per_session(monkeypatch):
+def test_fresh_domain_id_hands_out_every_domain_before_it_reuses_the_least_recent(monkeypatch):
+    """The suite has more ROS tests than domains (the full run ran out at its 516th test when each was handed out
+    once): every domain first, then the one handed out longest ago, each probed free again."""
     monkeypatch.setattr(ros_graph, "DOMAIN_PROBE_S", 0.1)
-    monkeypatch.setattr(ros_graph, "_handed_out", set())
+    monkeypatch.setattr(ros_graph, "_handed_out", {})
     monkeypatch.setattr(ros_graph, "DOMAINS", range(1, 5))
-    assert sorted(fresh_domain_id() for _ in range(4)) == [1, 2, 3, 4]
+    first = [fresh_domain_id() for _ in range(4)]
+    assert sorted(first) == [1, 2, 3, 4]
+    assert [fresh_domain_id() for _ in range(6)] == first + first[:2]
 
 
 def test_ros_tests_discover_on_this_host_only():
