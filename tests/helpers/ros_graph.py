@@ -10,6 +10,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from collections import defaultdict
 from pathlib import Path
 
@@ -226,9 +227,20 @@ class Listener:
         message published before discovery matched it is lost (moma-pref waits the same way: --expect)."""
         self.wait_for(lambda: pub.get_subscription_count() > 0, timeout, f"a subscriber of {what}")
 
-    def publish_preference(self, values):
+    def publish_preference(self, values, timeout: float = 30.0):
+        """Ask the sim for omega as moma-pref does: a request with an id, sent again every 0.5 s until the sim's
+        verdict on that id (accepted or refused) comes; the sim reads `preference` best effort, so one sample can be
+        lost (e.g. before its reader matched this writer), and it judges an id once."""
         self._matched(self.pref_pub, "preference")
-        self.pref_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
+        rid = f"moma-test/{uuid.uuid4().hex[:12]}"
+        msg = self.graph.preference_request([float(v) for v in values], rid)
+        judged = lambda: any(v.get("id") == rid for v in self.verdicts)
+        deadline = time.monotonic() + timeout
+        while not judged():
+            assert time.monotonic() < deadline, f"no verdict on preference request {values} within {timeout} s"
+            self.pref_pub.publish(msg)
+            with self.cond:
+                self.cond.wait_for(judged, timeout=0.5)
 
     def publish_active_preference(self, values):
         self.active_pub.publish(self.Float32MultiArray(data=[float(v) for v in values]))
