@@ -257,3 +257,24 @@ class Listener:
         self.thread.join(timeout=5)
         self.node.destroy_node()
         self.ctx.try_shutdown()
+
+
+class SimRounds:
+    """Every /diagnostics status of /moma/sim, in order (one a second): the tests' clock in diagnostics rounds."""
+
+    def __init__(self, lis):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.rounds, self.lock = [], threading.Lock()
+        lis.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 100)
+
+    def on_diag(self, m):
+        with self.lock:
+            self.rounds += [{kv.key: kv.value for kv in s.values} for s in m.status if s.name == "/moma/sim"]
+
+    def since(self, k):
+        with self.lock:
+            return list(self.rounds[k:])
+
+    def count(self, predicate):
+        with self.lock:
+            return sum(1 for r in self.rounds if predicate(r))

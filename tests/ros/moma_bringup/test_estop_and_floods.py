@@ -7,35 +7,18 @@ import json
 import subprocess
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float32MultiArray, String
 
 from moma_common import graph
 
-from ros_graph import PY, REPO, sim_cmd
+from ros_graph import PY, REPO, SimRounds, sim_cmd
 
 SCRIPTED = str(REPO / "tests" / "helpers" / "scripted_agent.py")
 
 
 def scripted(agent):
     return [PY, SCRIPTED, "--task", "HalfCheetah-2x3", "--agent", str(agent), "--control", "0.3"]
-
-
-class SimRounds:
-    """Every /diagnostics status of /moma/sim, in order (one a second)."""
-
-    def __init__(self, lis):
-        self.rounds, self.lock = [], threading.Lock()
-        lis.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 100)
-
-    def on_diag(self, m):
-        with self.lock:
-            self.rounds += [{kv.key: kv.value for kv in s.values} for s in m.status if s.name == "/moma/sim"]
-
-    def since(self, k):
-        with self.lock:
-            return list(self.rounds[k:])
 
 
 def estop(procs, *flags):

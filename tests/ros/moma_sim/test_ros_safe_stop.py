@@ -6,14 +6,13 @@ ticks, then its joints get the safe action; ~/estop stops stepping at once and l
 The sim ticks at 5 Hz (HalfCheetah-2x3, realtime_factor 0.25): the scripted agents answer well within 200 ms."""
 import threading
 
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from moma_ac import task_spec
 from moma_ac.deploy.deadline import observation_of
 
-from ros_graph import PY, REPO, sim_cmd
+from ros_graph import PY, REPO, SimRounds, sim_cmd
 
 SCRIPTED = str(REPO / "tests" / "helpers" / "scripted_agent.py")
 DIES_AFTER = 25  # agent 1 answers observations 0 .. 25, then SIGKILLs itself
@@ -41,22 +40,6 @@ class JointStates:
         with self.lock:
             e = self.by_tick.get(tick + 1)
         return None if e is None else [round(e[j], 6) for j in joints]
-
-
-class SimRounds:
-    """Every /diagnostics status of /moma/sim, in order (one a second): 'three rounds while X' is 15 ticks."""
-
-    def __init__(self, lis):
-        self.rounds, self.lock = [], threading.Lock()
-        lis.node.create_subscription(DiagnosticArray, "/diagnostics", self.on_diag, 100)
-
-    def on_diag(self, m):
-        with self.lock:
-            self.rounds += [{kv.key: kv.value for kv in s.values} for s in m.status if s.name == "/moma/sim"]
-
-    def count(self, predicate):
-        with self.lock:
-            return sum(1 for r in self.rounds if predicate(r))
 
 
 def scripted(agent, *flags):
